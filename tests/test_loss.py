@@ -1,0 +1,295 @@
+"""ATQSACLoss: drop-in behaviour, exact SAC equality, gradient agreement, ensembles, keys, errors."""
+from __future__ import annotations
+
+import math
+import warnings
+
+import pytest
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.modules import ProbabilisticActor
+from torchrl.modules.distributions import TruncatedNormal
+from torchrl.objectives import SACLoss, SoftUpdate, ValueEstimators
+
+from conftest import make_actor, make_batch, make_qvalue
+from torchrl_atq import ATQSACLoss, SobolNormalSampler
+from torchrl_atq.estimators import ESTIMATORS
+
+
+def _pair(actor, qvalue, **atq_kwargs):
+    """A SACLoss and an ATQSACLoss over the same actor and the same critic parameters."""
+    common = {k: atq_kwargs.pop(k) for k in list(atq_kwargs) if k in ("num_qvalue_nets", "deactivate_vmap",
+                                                                     "reduction", "alpha_init")}
+    sac = SACLoss(actor, qvalue, **common)
+    atq = ATQSACLoss(actor, qvalue, **common, **atq_kwargs)
+    missing, unexpected = atq.load_state_dict(sac.state_dict(), strict=False)
+    assert not unexpected and all("sampler" in k for k in missing)
+    return sac, atq
+
+
+@pytest.mark.parametrize("estimator", ESTIMATORS)
+@pytest.mark.parametrize("low_high", [(-1.0, 1.0), (-3.0, 3.0)])
+def test_shapes_and_backward(estimator, low_high):
+    torch.manual_seed(0)
+    actor = make_actor(low=low_high[0], high=low_high[1])
+    loss = ATQSACLoss(actor, make_qvalue(), estimator=estimator, max_level=5, base_level=2)
+    out = loss(make_batch())
+    for key in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy", "num_points", "base_level", "xi"):
+        assert out[key].shape == () and torch.isfinite(out[key])
+    assert int(out["num_points"]) == loss.sampler.last_num_evaluated
+    assert int(out["base_level"]) == 2
+    (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
+    actor_grads = [p.grad for p in loss.actor_network_params.values(True, True) if p.requires_grad]
+    assert all(g is not None and torch.isfinite(g).all() for g in actor_grads)
+    assert any(float(g.abs().sum()) > 0 for g in actor_grads)
+
+
+def test_sac_estimator_is_exactly_sacloss(actor, qvalue, batch):
+    sac, atq = _pair(actor, qvalue, estimator="sac")
+    torch.manual_seed(123)
+    a = sac(batch.clone())
+    torch.manual_seed(123)
+    b = atq(batch.clone())
+    for key in ("loss_actor", "loss_qvalue", "loss_alpha", "entropy", "alpha"):
+        assert torch.equal(a[key], b[key]), key
+    assert int(b["num_points"]) == 1 and int(b["xi"]) == 0
+
+
+def _actor_grad(loss, batch) -> torch.Tensor:
+    params = [p for p in loss.actor_network_params.values(True, True) if p.requires_grad]
+    loss_actor, _ = loss.actor_loss(batch)
+    grads = torch.autograd.grad(loss_actor, params)
+    return torch.cat([g.reshape(-1) for g in grads])
+
+
+@pytest.mark.parametrize("estimator", ["atq", "qmc", "mc", "atq_mc", "stochastic_qmc"])
+def test_actor_gradient_agrees_with_sac_expectation(estimator):
+    """Every estimator targets E_x[grad] of SAC's actor loss (same critic, same states).
+
+    The reference is the mean of K independent single-sample SAC gradients, each component
+    asymptotically N(mu, var/K). The shared-point estimator is averaged over R draws. Per
+    component, z = (mean_sac - mean_est) / sqrt(var_sac/K + var_est/R) is ~N(0, 1); we require
+    max |z| below the Bonferroni bound for a family-wise level of 1e-3.
+    """
+    from scipy import stats
+
+    torch.manual_seed(0)
+    actor = make_actor(cells=8)
+    qvalue = make_qvalue(cells=8)
+    sac, est = _pair(actor, qvalue, estimator=estimator, max_level=7, base_level=3)
+    batch = make_batch((32,))
+    K, R = 600, 60
+    g_sac = torch.stack([_actor_grad(sac, batch) for _ in range(K)]).double()
+    g_est = torch.stack([_actor_grad(est, batch) for _ in range(R)]).double()
+    var = g_sac.var(0) / K + g_est.var(0) / R
+    keep = var > 0
+    z = (g_sac.mean(0) - g_est.mean(0))[keep] / var[keep].sqrt()
+    bound = stats.norm.ppf(1 - 1e-3 / (2 * int(keep.sum())))
+    assert float(z.abs().max()) < bound
+    if estimator in ("atq", "qmc"):
+        # and the shared Sobol' points are far less noisy than one sample per state
+        assert float(g_est.var(0).sum()) < float(g_sac.var(0).sum()) / 4
+
+
+def test_two_level_actor_loss_is_weighted_sum(actor, qvalue, batch):
+    # loss = sum_i w_i mean_j (alpha log pi(a_ij|s_j) - min_k Q_k(s_j, a_ij)), checked by hand
+    gen = torch.Generator().manual_seed(3)
+    sampler = SobolNormalSampler(max_level=5, base_level=1, generator=gen)
+    loss = ATQSACLoss(actor, qvalue, sampler=sampler)
+    value, meta = loss.actor_loss(batch)
+    gen.manual_seed(3)
+    sampler_copy = SobolNormalSampler(max_level=5, base_level=1, generator=gen)
+    noise, w = sampler_copy.sample(2)
+    from torchrl_atq.loss import reparameterize_at
+
+    with loss.actor_network_params.to_module(loss.actor_network):
+        dist = loss.actor_network.get_dist(batch)
+    acts, logp = reparameterize_at(dist, noise, 1)
+    qs = []
+    for k in range(2):
+        with loss.qvalue_network_params[k].to_module(loss.qvalue_network):
+            td = batch.select("observation").expand(noise.shape[0], 16).clone()
+            td.set("action", acts)
+            qs.append(loss.qvalue_network(td)["state_action_value"].squeeze(-1))
+    per_point = (loss._alpha * logp - torch.minimum(*qs)).mean(-1)
+    assert torch.allclose(value, (w * per_point).sum(), atol=1e-5)
+    assert torch.allclose(meta["log_prob"], (w[:, None] * logp).sum(0), atol=1e-5)
+
+
+def test_log_prob_matches_tanh_normal_rsample():
+    # at the same normal, our pushed-forward log-prob equals TanhNormal's own (bounds +-3)
+    from torchrl.modules import TanhNormal
+
+    from torchrl_atq.loss import reparameterize_at
+
+    loc, scale = torch.randn(6, 2), torch.rand(6, 2) + 0.1
+    dist = TanhNormal(loc, scale, low=-3.0, high=3.0)
+    noise = torch.randn(4, 2)
+    action, logp = reparameterize_at(dist, noise, 1)
+    assert torch.allclose(action, dist.transforms[0](loc + scale * noise[:, None]))
+    assert torch.allclose(logp, dist.log_prob(action), atol=1e-4)
+    # saturated tanh: still finite (pre-image form, never atanh of +-1)
+    far = TanhNormal(torch.full((1, 2), 12.0), torch.full((1, 2), 0.5), low=-1.0, high=1.0)
+    _, lp = reparameterize_at(far, torch.full((1, 2), 8.2), 1)
+    assert torch.isfinite(lp).all()
+
+
+def test_plain_normal_actor():
+    torch.manual_seed(0)
+    loss = ATQSACLoss(make_actor(dist="normal"), make_qvalue(), max_level=4, base_level=1)
+    out = loss(make_batch())
+    out["loss_actor"].backward()
+    assert torch.isfinite(out["entropy"])
+
+
+def test_non_gaussian_actor_is_rejected():
+    net = TensorDictModule(nn.Linear(3, 4), ["observation"], ["params"])
+    split = TensorDictModule(lambda p: p.chunk(2, -1), ["params"], ["loc", "scale"])
+    from tensordict.nn import TensorDictSequential
+
+    actor = ProbabilisticActor(TensorDictSequential(net, split), in_keys=["loc", "scale"],
+                               distribution_class=TruncatedNormal,
+                               distribution_kwargs={"low": -1.0, "high": 1.0})
+    loss = ATQSACLoss(actor, make_qvalue(), max_level=4, base_level=1, target_entropy=-2.0)
+    with pytest.raises(TypeError, match="TruncatedNormal"):
+        loss(make_batch())
+
+
+@pytest.mark.parametrize("deactivate_vmap", [False, True])
+def test_ensembles_and_lists(deactivate_vmap):
+    torch.manual_seed(0)
+    actor = make_actor()
+    loss = ATQSACLoss(actor, make_qvalue(), num_qvalue_nets=5, max_level=4, base_level=1,
+                      deactivate_vmap=deactivate_vmap)
+    out = loss(make_batch())
+    out["loss_actor"].backward()
+    listed = ATQSACLoss(actor, [make_qvalue() for _ in range(3)], num_qvalue_nets=3, max_level=4, base_level=1)
+    assert torch.isfinite(listed(make_batch())["loss_actor"])
+
+
+def test_vmap_and_loop_give_the_same_actor_loss(actor, qvalue, batch):
+    a = ATQSACLoss(actor, qvalue, max_level=5, base_level=2,
+                   sampler=SobolNormalSampler(max_level=5, base_level=2, generator=torch.Generator().manual_seed(1)))
+    b = ATQSACLoss(actor, qvalue, deactivate_vmap=True,
+                   sampler=SobolNormalSampler(max_level=5, base_level=2, generator=torch.Generator().manual_seed(1)))
+    b.load_state_dict(a.state_dict())
+    b.sampler.generator.manual_seed(1)
+    la, _ = a.actor_loss(batch)
+    lb, _ = b.actor_loss(batch)
+    assert torch.allclose(la, lb, atol=1e-5)
+
+
+@pytest.mark.parametrize("value_type", [ValueEstimators.TD0, ValueEstimators.TD1, ValueEstimators.TDLambda])
+def test_value_estimators_and_time_batches(actor, qvalue, value_type):
+    loss = ATQSACLoss(actor, qvalue, max_level=4, base_level=1)
+    kwargs = {"gamma": 0.9}
+    if value_type is ValueEstimators.TDLambda:
+        kwargs["lmbda"] = 0.95
+    loss.make_value_estimator(value_type, **kwargs)
+    out = loss(make_batch((2, 8)))  # [envs, time]
+    (out["loss_actor"] + out["loss_qvalue"]).backward()
+
+
+def test_set_keys_and_value_network_version():
+    torch.manual_seed(0)
+    actor = make_actor(obs_key="obs", action_key="act")
+    qvalue = make_qvalue(obs_key="obs", action_key="act", out_key="q")
+    loss = ATQSACLoss(actor, qvalue, max_level=4, base_level=1)
+    loss.set_keys(action="act", state_action_value="q")
+    out = loss(make_batch(obs_key="obs", action_key="act"))
+    assert torch.isfinite(out["loss_actor"])
+    # SAC v1 (with a state-value network) keeps working and reports loss_value
+    from torchrl.modules import MLP, ValueOperator
+
+    value = ValueOperator(MLP(in_features=3, out_features=1, num_cells=[8]), in_keys=["observation"])
+    v1 = ATQSACLoss(make_actor(), make_qvalue(), value, max_level=4, base_level=1)
+    out1 = v1(make_batch())
+    assert "loss_value" in out1.keys() and "num_points" in out1.keys()
+
+
+def test_reductions_and_priority_weights(actor, qvalue, batch):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        none = ATQSACLoss(actor, qvalue, max_level=4, base_level=1, reduction="none",
+                          scalar_output_mode="non_tensor")
+    out = none(batch.clone())
+    assert out["loss_actor"].shape == (16,) and out.get_non_tensor("num_points") >= 1
+    summed = ATQSACLoss(actor, qvalue, max_level=4, base_level=1, reduction="sum",
+                        sampler=SobolNormalSampler(max_level=4, base_level=1,
+                                                   generator=torch.Generator().manual_seed(0)))
+    mean = ATQSACLoss(actor, qvalue, max_level=4, base_level=1,
+                      sampler=SobolNormalSampler(max_level=4, base_level=1,
+                                                 generator=torch.Generator().manual_seed(0)))
+    mean.load_state_dict(summed.state_dict())
+    mean.sampler.generator.manual_seed(0)
+    assert torch.allclose(summed.actor_loss(batch)[0], 16 * mean.actor_loss(batch)[0], atol=1e-4)
+    # priority weights enter the actor term the way they enter SACLoss's
+    weighted = batch.clone()
+    weighted["priority_weight"] = torch.linspace(0.0, 2.0, 16)
+    mean.sampler.generator.manual_seed(5)
+    none.load_state_dict(mean.state_dict(), strict=False)  # none has built its value estimator
+    none.sampler.generator = torch.Generator().manual_seed(5)
+    unweighted_states = none.actor_loss(batch)[0]
+    w_loss = mean.actor_loss(weighted)[0]
+    expected = mean._reduce_loss(unweighted_states, weights=weighted["priority_weight"])
+    assert torch.allclose(w_loss, expected, atol=1e-5)
+
+
+def test_soft_update_and_checkpoint(actor, qvalue, batch):
+    loss = ATQSACLoss(actor, qvalue, max_level=6, base_level=5)
+    updater = SoftUpdate(loss, eps=0.9)
+    opt = torch.optim.Adam(loss.parameters(), lr=1e-2)
+    def flat(params):
+        return torch.cat([v.reshape(-1) for v in params.values(True, True)])
+
+    before = flat(loss.target_qvalue_network_params).clone()
+    for _ in range(3):
+        out = loss(batch)
+        opt.zero_grad()
+        (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
+        opt.step()
+        updater.step()
+    assert not torch.allclose(before, flat(loss.target_qvalue_network_params))
+    loss.sampler.base_level = 2
+    fresh = ATQSACLoss(make_actor(), make_qvalue(), max_level=6, base_level=5)
+    fresh.make_value_estimator()  # as with SACLoss: the estimator's gamma is in the state dict
+    fresh.load_state_dict(loss.state_dict())
+    assert fresh.sampler.base_level == 2 and fresh.sampler.total_evaluated == loss.sampler.total_evaluated
+
+
+def test_compile_smoke(actor, qvalue, batch):
+    # dynamo capture of the whole forward (the sampler runs outside the graph: torch.compiler.disable).
+    # The "eager" backend keeps this test at ~30-50 s on 2 CPU cores: what breaks under compile is the
+    # capture, not the code generation. The compiled loss must equal the eager one at the same draw.
+    gen = torch.Generator()
+    loss = ATQSACLoss(actor, qvalue, sampler=SobolNormalSampler(estimator="qmc", max_level=4, base_level=2,
+                                                                generator=gen))
+    compiled = torch.compile(loss, backend="eager")
+    for seed in range(2):
+        gen.manual_seed(seed)
+        torch.manual_seed(seed)
+        out = compiled(batch)
+        gen.manual_seed(seed)
+        torch.manual_seed(seed)
+        ref = loss(batch)
+        for key in ("loss_actor", "loss_qvalue", "loss_alpha", "num_points"):
+            assert torch.allclose(out[key], ref[key], atol=1e-6), key
+        (out["loss_actor"] + out["loss_qvalue"]).backward()
+
+
+def test_bad_arguments(actor, qvalue):
+    with pytest.raises(ValueError, match="accepted"):
+        ATQSACLoss(actor, qvalue, estimator="quasi")
+    with pytest.raises(ValueError, match="0 <= b < max_level"):
+        ATQSACLoss(actor, qvalue, max_level=4, base_level=4)
+    with pytest.raises(ValueError, match="max_level"):
+        ATQSACLoss(actor, qvalue, max_level=0)
+    with pytest.raises(ValueError, match="conflicts"):
+        ATQSACLoss(actor, qvalue, estimator="qmc", sampler=SobolNormalSampler(estimator="atq"))
+    with pytest.raises(TypeError, match="SobolNormalSampler"):
+        ATQSACLoss(actor, qvalue, sampler=object())
+    loss = ATQSACLoss(actor, qvalue, sampler=SobolNormalSampler(dim=5, max_level=4))
+    with pytest.raises(ValueError, match="built for dim=5"):
+        loss(make_batch())
