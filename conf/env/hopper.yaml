@@ -1,0 +1,5 @@
+# Hopper-v5, Table 2 of the paper: beta=0.0003333, M=10.
+name: Hopper-v5
+beta: 0.0003333          # eq. 11: b = min(M-1, floor((M-1) exp(-beta R) + 1/2))
+max_level: 10     # M: at most 2^M points per actor update
+solved_return: null

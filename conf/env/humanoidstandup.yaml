@@ -1,0 +1,5 @@
+# HumanoidStandup-v5, Table 2 of the paper: beta=0.00001, M=10.
+name: HumanoidStandup-v5
+beta: 0.00001          # eq. 11: b = min(M-1, floor((M-1) exp(-beta R) + 1/2))
+max_level: 10     # M: at most 2^M points per actor update
+solved_return: null

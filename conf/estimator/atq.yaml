@@ -1,0 +1,7 @@
+# ATQ (eq. 9): two-level estimator on nested-scrambled Sobol' normals, adaptive base level (eq. 11).
+kind: atq
+max_level: ${env.max_level}
+beta: ${env.beta}
+base_level: adaptive   # or a fixed integer 0 <= b < max_level
+scramble: owen         # owen (Theorem 1), lms, shift, none
+level_decay: 1.0       # 1: the law of xi of eq. 10

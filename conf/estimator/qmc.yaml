@@ -1,0 +1,8 @@
+# Plain randomized QMC (Arnold et al.): the mean over 2^base_level Sobol' normals shared by the batch.
+# base_level 8 = the paper's 256 points (Fig. 4c); must be < max_level.
+kind: qmc
+max_level: ${env.max_level}
+beta: ${env.beta}
+base_level: 8
+scramble: owen
+level_decay: 1.0

@@ -1,0 +1,7 @@
+# SAC: one independent reparameterized sample per state; exactly torchrl.objectives.SACLoss.
+kind: sac
+max_level: ${env.max_level}
+beta: ${env.beta}
+base_level: 0      # unused
+scramble: owen     # unused
+level_decay: 1.0   # unused

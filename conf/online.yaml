@@ -1,0 +1,79 @@
+# Online ATQ-SAC on Gymnasium MuJoCo (sota_scripts/atq_sac_online.py).
+# Defaults: the paper's HalfCheetah run (Table 2: M=10, beta=0.00015; 1M frames, batch 256, lr 3e-4).
+# Every key can be overridden on the command line, e.g.
+#   python sota_scripts/atq_sac_online.py env=hopper estimator=sac seed=1
+#   python sota_scripts/atq_sac_online.py experiment=quickstart
+defaults:
+  - env: halfcheetah
+  - estimator: atq
+  - _self_
+  - optional experiment: null
+
+seed: 0
+device: null          # null/auto: CUDA when available, else CPU
+num_threads: 1        # torch.set_num_threads on CPU (1 was fastest on a loaded 2-core machine); null leaves torch's default
+resume: null          # path of a checkpoint dir, a checkpoints/ dir or a run dir: continue that run
+progress_bar: true
+
+collector:
+  total_frames: 1_000_000
+  init_random_frames: 25_000     # uniform random actions before the first update
+  frames_per_batch: 1000
+  num_workers: 1                 # > 1: MultiSyncCollector with one env per worker process
+  max_episode_steps: 1000
+
+replay_buffer:
+  size: 1_000_000
+  storage: tensor                # tensor (RAM) or memmap (disk, under scratch_dir)
+  scratch_dir: null
+
+optim:
+  utd_ratio: 1.0                 # gradient updates per collected frame
+  batch_size: 256
+  lr: 3.0e-4
+  weight_decay: 0.0
+  adam_eps: 1.0e-8
+  gamma: 0.99
+  target_update_polyak: 0.995
+  alpha_init: 1.0
+  max_grad_norm: null            # gradient clipping of each optimizer's params; null: off
+
+network:
+  num_cells: 256
+  depth: 2
+  activation: relu
+  num_qvalue_nets: 2
+  scale_lb: 1.0e-4
+
+loss:
+  # how SACLoss calls the critic ensemble: vmap, or a plain loop (true). auto: the loop for <= 4
+  # critics on CPU (measured 1.8x faster for a 16-point actor term with 2 critics), vmap otherwise.
+  deactivate_vmap: auto
+
+eval:
+  interval_frames: 10_000        # 0: no evaluation during training (one at the end)
+  episodes: 10
+
+checkpoint:
+  interval_frames: 50_000        # 0: only at the end and on SIGTERM / Ctrl-C
+  keep: 2
+
+logger:
+  backend: csv                   # csv, tensorboard, wandb, none
+  project: torchrl-atq
+  wandb_mode: online
+  log_interval_frames: 1000      # training scalars are averaged over this many frames
+
+compile:
+  compile: false                 # torch.compile the update step
+  compile_mode: default
+  cudagraphs: false              # CUDA graphs: only with fixed shapes (sac, or qmc/mc with a fixed base level)
+
+hydra:
+  run:
+    dir: runs/${env.name}/${estimator.kind}/seed${seed}/${now:%Y%m%d-%H%M%S}
+  sweep:
+    dir: runs/multirun/${now:%Y%m%d-%H%M%S}
+    subdir: ${env.name}_${estimator.kind}_seed${seed}_${hydra.job.num}
+  job:
+    chdir: false

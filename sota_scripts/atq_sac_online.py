@@ -1,0 +1,330 @@
+"""Online ATQ-SAC (and SAC / ablations) on Gymnasium MuJoCo, configured with Hydra.
+
+    python sota_scripts/atq_sac_online.py experiment=quickstart           # a few minutes on 2 CPU cores
+    python sota_scripts/atq_sac_online.py env=hopper estimator=sac seed=1
+    python sota_scripts/atq_sac_online.py -m seed=0,1,2 estimator=atq,sac
+    python sota_scripts/atq_sac_online.py resume=runs/.../checkpoints     # continue a killed run
+
+Configs: conf/online.yaml (defaults: the paper's HalfCheetah run), groups env/, estimator/,
+experiment/. The loop reads top to bottom like TorchRL's sota-implementations/sac: env ->
+models -> loss -> collector -> replay buffer -> (collect, feed the base-level scheduler, update,
+evaluate, log, checkpoint). Plumbing lives in torchrl_atq/recipes/.
+
+A SIGTERM or a first Ctrl-C ends the run after the current batch with a checkpoint (exit status
+75); ``resume=<run dir>`` continues it to exactly ``collector.total_frames``.
+"""
+from __future__ import annotations
+
+import json
+import random
+import sys
+import time
+from pathlib import Path
+
+import hydra
+import numpy as np
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import EnvCreator
+from torchrl.objectives import SoftUpdate
+
+from torchrl_atq import BaseLevelScheduler
+from torchrl_atq.recipes.checkpoint import Checkpointer, CheckpointError, GracefulInterrupt, find_checkpoint
+from torchrl_atq.recipes.config import ADAPTIVE, check_online_config, resolve_device, resume_metadata
+from torchrl_atq.recipes.envs import env_specs, make_env
+from torchrl_atq.recipes.evaluation import evaluate
+from torchrl_atq.recipes.logging import MetricAverager, ProgressBar, log_metrics, make_logger, truncate_csv_logs
+from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
+
+EXIT_INTERRUPTED = 75  # EX_TEMPFAIL: stopped early with a checkpoint, resumable
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="online")
+def main(cfg: DictConfig) -> None:
+    # ------------------------------------------------------------------ setup
+    check_online_config(cfg)  # every bad value is reported here, before anything is built
+    device = resolve_device(cfg.device)
+    if device.type == "cpu" and cfg.num_threads is not None:
+        torch.set_num_threads(cfg.num_threads)
+    torch.manual_seed(cfg.seed)
+    np.random.seed(cfg.seed)
+    random.seed(cfg.seed)
+
+    resume_from = find_checkpoint(cfg.resume) if cfg.resume else None
+    # a resumed run continues in its own directory (<run>/checkpoints/step_N)
+    run_dir = resume_from.parent.parent if resume_from else Path(HydraConfig.get().runtime.output_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+
+    # ------------------------------------------------------------------ env and models
+    probe_env = make_env(cfg.env.name)
+    specs = env_specs(probe_env)
+    probe_env.close()
+    actor, qvalue = make_sac_models(
+        specs["obs_dim"],
+        specs["action_spec"],
+        num_cells=cfg.network.num_cells,
+        depth=cfg.network.depth,
+        activation=cfg.network.activation,
+        scale_lb=cfg.network.scale_lb,
+        device=device,
+    )
+
+    # ------------------------------------------------------------------ loss, scheduler, optimizers
+    est = cfg.estimator
+    adaptive = est.base_level == ADAPTIVE
+    loss = make_atq_loss(
+        actor,
+        qvalue,
+        estimator=est.kind,
+        max_level=est.max_level,
+        base_level=None if adaptive else est.base_level,  # adaptive: b starts at M - 1 (eq. 11 before any return)
+        scramble=est.scramble,
+        level_decay=est.level_decay,
+        num_qvalue_nets=cfg.network.num_qvalue_nets,
+        alpha_init=cfg.optim.alpha_init,
+        gamma=cfg.optim.gamma,
+        seed=cfg.seed,
+        deactivate_vmap=(device.type == "cpu" and cfg.network.num_qvalue_nets <= 4)
+        if cfg.loss.deactivate_vmap == "auto" else cfg.loss.deactivate_vmap,
+        device=device,
+    )
+    target_updater = SoftUpdate(loss, eps=cfg.optim.target_update_polyak)
+    scheduler = BaseLevelScheduler(loss, beta=est.beta) if adaptive else None
+
+    def adam(params):
+        return torch.optim.Adam(params, lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay, eps=cfg.optim.adam_eps)
+
+    actor_params = list(loss.actor_network_params.flatten_keys().values())
+    critic_params = list(loss.qvalue_network_params.flatten_keys().values())
+    optimizers = {
+        "optim_actor": adam(actor_params),
+        "optim_critic": adam(critic_params),
+        "optim_alpha": torch.optim.Adam([loss.log_alpha], lr=cfg.optim.lr),
+    }
+
+    # ------------------------------------------------------------------ replay buffer
+    if cfg.replay_buffer.storage == "memmap":
+        storage = LazyMemmapStorage(cfg.replay_buffer.size, scratch_dir=cfg.replay_buffer.scratch_dir, device=device)
+    else:
+        storage = LazyTensorStorage(cfg.replay_buffer.size, device=device)
+    replay_buffer = TensorDictReplayBuffer(storage=storage, batch_size=cfg.optim.batch_size)
+
+    # ------------------------------------------------------------------ checkpoint / resume
+    checkpointer = Checkpointer(
+        run_dir / "checkpoints", metadata=resume_metadata(cfg, specs, recipe="online"), keep=cfg.checkpoint.keep
+    )
+    state_objects = {"loss": loss, **optimizers}
+    if scheduler is not None:
+        state_objects["scheduler"] = scheduler
+    counters = {
+        "frames": 0,
+        "updates": 0,
+        "update_credit": 0.0,
+        "episodes": 0,
+        "elapsed_s": 0.0,
+        "last_eval_frames": 0,
+        "last_ckpt_frames": 0,
+        "last_log_frames": 0,
+        "solved_at_frames": None,
+        "solved_at_s": None,
+        "best_eval": None,
+    }
+    if resume_from is not None:
+        counters.update(checkpointer.load(resume_from, state_objects, buffers={"replay_buffer": replay_buffer}))
+        if counters["frames"] >= cfg.collector.total_frames:
+            raise CheckpointError(
+                f"The checkpoint {str(resume_from)!r} is at {counters['frames']} frames, already >= "
+                f"collector.total_frames={cfg.collector.total_frames}: nothing to resume. Raise "
+                "collector.total_frames to train longer."
+            )
+        print(f"Resumed {resume_from} at {counters['frames']} frames, {counters['updates']} updates, "
+              f"replay buffer {len(replay_buffer)}.")
+    frames_done = counters["frames"]
+
+    # ------------------------------------------------------------------ logger
+    logger = make_logger(
+        cfg.logger.backend,
+        run_dir,
+        exp_name="logs",
+        project=cfg.logger.project,
+        wandb_mode=cfg.logger.wandb_mode,
+        config=OmegaConf.to_container(cfg, resolve=True),
+        group=f"{cfg.env.name}-{est.kind}",
+    )
+    if resume_from is not None and cfg.logger.backend == "csv":
+        truncate_csv_logs(run_dir / "logs", frames_done)  # rows a killed run wrote after its checkpoint
+
+    # ------------------------------------------------------------------ collector (remaining frames only)
+    def env_maker(seed):
+        return lambda: make_env(cfg.env.name, seed=seed, max_episode_steps=cfg.collector.max_episode_steps)
+
+    env_seed = cfg.seed + frames_done  # a resumed run reseeds its env deterministically
+    remaining = cfg.collector.total_frames - frames_done
+    collector_kwargs = dict(
+        frames_per_batch=cfg.collector.frames_per_batch,
+        total_frames=remaining,
+        init_random_frames=max(0, cfg.collector.init_random_frames - frames_done),
+        device=device,
+        storing_device=device,
+    )
+    if cfg.collector.num_workers > 1:
+        collector = MultiSyncCollector(
+            [EnvCreator(env_maker(env_seed + 1000 * i)) for i in range(cfg.collector.num_workers)],
+            actor,
+            **collector_kwargs,
+        )
+    else:
+        collector = Collector(env_maker(env_seed)(), actor, **collector_kwargs)
+    eval_env = make_env(cfg.env.name, seed=cfg.seed + 10_000 + frames_done, max_episode_steps=cfg.collector.max_episode_steps)
+
+    # ------------------------------------------------------------------ one gradient step
+    def update(sampled):
+        loss_td = loss(sampled)
+        total = loss_td["loss_actor"] + loss_td["loss_qvalue"] + loss_td["loss_alpha"]
+        total.backward()
+        if cfg.optim.max_grad_norm is not None:
+            for params in (actor_params, critic_params):
+                torch.nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
+        for opt in optimizers.values():
+            opt.step()
+            opt.zero_grad(set_to_none=True)
+        target_updater.step()
+        return loss_td.detach()
+
+    if cfg.compile.compile:
+        update = torch.compile(update, mode=cfg.compile.compile_mode, dynamic=True)
+    if cfg.compile.cudagraphs:
+        from tensordict.nn import CudaGraphModule
+
+        update = CudaGraphModule(update, in_keys=[], out_keys=[], warmup=5)
+
+    # ------------------------------------------------------------------ training loop
+    sampler = loss.sampler
+    averages = MetricAverager()
+    bar = ProgressBar(cfg.collector.total_frames, initial=frames_done, disable=not cfg.progress_bar)
+    latest_return = scheduler.last_return if scheduler is not None else None
+    t_interval, frames_interval, updates_interval = time.perf_counter(), 0, 0
+    t_start = time.perf_counter() - counters["elapsed_s"]
+
+    def save_checkpoint():
+        counters["elapsed_s"] = time.perf_counter() - t_start
+        counters["last_ckpt_frames"] = counters["frames"]
+        return checkpointer.save(counters["frames"], state_objects, buffers={"replay_buffer": replay_buffer},
+                                 counters=counters)
+
+    def run_eval():
+        out = evaluate(eval_env, actor, num_episodes=cfg.eval.episodes, max_steps=cfg.collector.max_episode_steps)
+        counters["last_eval_frames"] = counters["frames"]
+        elapsed = time.perf_counter() - t_start
+        best = counters["best_eval"]
+        counters["best_eval"] = out["return"] if best is None else max(best, out["return"])
+        solved = cfg.env.solved_return
+        if solved is not None and counters["solved_at_frames"] is None and out["return"] >= solved:
+            counters["solved_at_frames"], counters["solved_at_s"] = counters["frames"], elapsed
+        log_metrics(logger, {"eval/return": out["return"], "eval/return_std": out["return_std"],
+                             "eval/episode_length": out["length"], "time/elapsed_s": elapsed}, counters["frames"])
+        bar.write(f"[eval] frames={counters['frames']} return={out['return']:.1f} +- {out['return_std']:.1f} "
+                  f"length={out['length']:.0f} elapsed={elapsed:.0f}s")
+        return out
+
+    interrupted = None
+    with GracefulInterrupt() as stop:
+        for batch in collector:
+            # --- store the batch, feed the base-level scheduler with its finished episodes (eq. 11)
+            n_frames = batch.numel()
+            counters["frames"] += n_frames
+            frames_interval += n_frames
+            if scheduler is not None:
+                scheduler.update(batch)
+            done = batch["next", "done"].squeeze(-1)
+            if done.any():
+                returns = batch["next", "episode_reward"].squeeze(-1)[done]
+                latest_return = float(returns[-1])
+                counters["episodes"] += int(done.sum())
+                averages.add_many("train/episode_reward", returns.tolist())
+                averages.add_many("train/episode_length", batch["next", "step_count"].squeeze(-1)[done].float().tolist())
+            replay_buffer.extend(batch.reshape(-1))
+
+            # --- gradient updates (utd_ratio per frame, fractional credit carried over)
+            if counters["frames"] >= cfg.collector.init_random_frames:
+                counters["update_credit"] += n_frames * cfg.optim.utd_ratio
+                n_updates = int(counters["update_credit"])
+                counters["update_credit"] -= n_updates
+                for _ in range(n_updates):
+                    loss_td = update(replay_buffer.sample().to(device))
+                    averages.add_td(loss_td, ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy",
+                                              "num_points", "xi"), prefix="train/")
+                    averages.add("train/points_drawn", sampler.last_num_points)
+                counters["updates"] += n_updates
+                updates_interval += n_updates
+                collector.update_policy_weights_()
+
+            # --- logging
+            frames = counters["frames"]
+            if frames - counters["last_log_frames"] >= cfg.logger.log_interval_frames or frames >= cfg.collector.total_frames:
+                dt = max(time.perf_counter() - t_interval, 1e-9)
+                metrics = averages.pop_means()
+                metrics.update({
+                    "train/frames_per_s": frames_interval / dt,
+                    "train/updates_per_s": updates_interval / dt,
+                    "train/updates": counters["updates"],
+                    "train/cum_points": sampler.total_evaluated,
+                    "train/episodes": counters["episodes"],
+                    "time/elapsed_s": time.perf_counter() - t_start,
+                })
+                if est.kind != "sac":
+                    metrics["train/base_level"] = 0 if est.kind == "stochastic_qmc" else sampler.base_level
+                log_metrics(logger, metrics, frames)
+                counters["last_log_frames"] = frames
+                t_interval, frames_interval, updates_interval = time.perf_counter(), 0, 0
+                if not cfg.progress_bar:
+                    print(f"frames={frames} return={latest_return} b={sampler.base_level} "
+                          f"points/update={metrics.get('train/num_points')} updates/s={metrics['train/updates_per_s']:.1f}",
+                          flush=True)
+            bar.update(n_frames, {"return": latest_return, "b": None if est.kind == "sac" else sampler.base_level,
+                                  "points": sampler.last_num_evaluated})
+
+            # --- evaluation and checkpoints
+            if cfg.eval.interval_frames and frames - counters["last_eval_frames"] >= cfg.eval.interval_frames:
+                run_eval()
+            if stop.requested:
+                interrupted = stop.signal_name
+                break
+            if (cfg.checkpoint.interval_frames and frames < cfg.collector.total_frames
+                    and frames - counters["last_ckpt_frames"] >= cfg.checkpoint.interval_frames):
+                save_checkpoint()
+
+        # ------------------------------------------------------------------ wrap up
+        if interrupted is None and counters["last_eval_frames"] != counters["frames"]:
+            run_eval()
+        path = save_checkpoint()
+    bar.close()
+    collector.shutdown()
+    eval_env.close()
+    summary = {
+        "env": cfg.env.name,
+        "estimator": est.kind,
+        "seed": cfg.seed,
+        "finished": interrupted is None,
+        "replay_buffer_len": len(replay_buffer),
+        "mean_points_per_update": sampler.total_evaluated / max(sampler.num_draws, 1),
+        "checkpoint": str(path),
+        **{k: v for k, v in counters.items() if not k.startswith("last_")},
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+    if logger is not None and hasattr(logger, "experiment") and hasattr(logger.experiment, "close"):
+        logger.experiment.close()
+    if interrupted is not None:
+        print(f"Stopped by {interrupted} at {counters['frames']} frames; checkpoint {path}. "
+              f"Continue with: resume={run_dir}", flush=True)
+        sys.exit(EXIT_INTERRUPTED)
+    print(f"Done: {counters['frames']} frames, {counters['updates']} updates, best eval {counters['best_eval']}, "
+          f"solved at {counters['solved_at_frames']} frames. Run dir: {run_dir}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

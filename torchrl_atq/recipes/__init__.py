@@ -1,0 +1,14 @@
+"""Plumbing shared by the recipe scripts (``sota_scripts/atq_sac_*.py``); not part of the core API.
+
+One job per module:
+
+* :mod:`~torchrl_atq.recipes.config`: validation of the Hydra configs, before anything is built.
+* :mod:`~torchrl_atq.recipes.envs`: Gymnasium MuJoCo envs with the recipe's transforms.
+* :mod:`~torchrl_atq.recipes.models`: SAC actor / critic factories and the ATQ loss factory.
+* :mod:`~torchrl_atq.recipes.evaluation`: deterministic evaluation rollouts.
+* :mod:`~torchrl_atq.recipes.checkpoint`: atomic checkpoints of anything with a state, resume,
+  SIGTERM / Ctrl-C handling.
+* :mod:`~torchrl_atq.recipes.logging`: TorchRL loggers and the progress bar.
+
+The core modules (``torchrl_atq.qmc`` ... ``torchrl_atq.loss``) never import from here.
+"""

@@ -1,0 +1,362 @@
+"""Atomic training checkpoints: any objects with a state, replay buffers, RNG states, counters.
+
+A checkpoint is a directory ``<root>/step_<N>/`` holding
+
+* ``state.pt``: ``{name: obj.state_dict()}`` for every object given (modules, optimizers, the
+  base-level scheduler, ...) plus ``"rng"`` (python, numpy, torch CPU / CUDA generators) and
+  ``"counters"``; loaded with ``torch.load(weights_only=True)`` (no pickled code is executed);
+* one sub-directory per replay buffer (``ReplayBuffer.dumps``: storage, writer cursor, sampler);
+* ``manifest.json``: format version, the step, the compatibility metadata of the run, the size
+  and SHA-256 of ``state.pt`` and each buffer's length. It is written last.
+
+The directory is written under a temporary name and renamed when complete, then ``<root>/latest``
+is updated, so a run killed while saving leaves the previous checkpoint intact. Loading checks
+the manifest, the checksum and the metadata against the current run and raises
+:class:`CheckpointError` saying what is wrong.
+
+Examples:
+    >>> import tempfile, torch
+    >>> root = tempfile.mkdtemp()
+    >>> net = torch.nn.Linear(2, 2)
+    >>> ckpt = Checkpointer(root, metadata={"env": "Hopper-v5"}, keep=2)
+    >>> path = ckpt.save(100, {"net": net}, counters={"frames": 100})
+    >>> path.name, find_checkpoint(root) == path
+    ('step_000000000100', True)
+    >>> net2 = torch.nn.Linear(2, 2)
+    >>> counters = ckpt.load(path, {"net": net2})
+    >>> counters["frames"], bool((net2.weight == net.weight).all())
+    (100, True)
+    >>> Checkpointer(root, metadata={"env": "Ant-v5"}).load(path, {"net": net2})
+    Traceback (most recent call last):
+    ...
+    torchrl_atq.recipes.checkpoint.CheckpointError: Checkpoint ... does not match this run: env: checkpoint 'Hopper-v5', this run 'Ant-v5'.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import random
+import shutil
+import signal
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+__all__ = [
+    "CheckpointError",
+    "Checkpointer",
+    "find_checkpoint",
+    "get_rng_state",
+    "set_rng_state",
+    "GracefulInterrupt",
+]
+
+FORMAT = "torchrl-atq-checkpoint"
+VERSION = 1
+_PREFIX = "step_"
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, incomplete, corrupt or made by a different kind of run."""
+
+
+# ---------------------------------------------------------------------------------------- RNG
+def get_rng_state() -> dict:
+    """Python, NumPy, torch (CPU and every CUDA device) generator states, as plain types/tensors."""
+    np_state = np.random.get_state(legacy=True)
+    state = {
+        "python": _to_plain(random.getstate()),
+        "numpy": {
+            "kind": np_state[0],
+            "keys": torch.from_numpy(np_state[1].astype(np.int64)),
+            "pos": int(np_state[2]),
+            "has_gauss": int(np_state[3]),
+            "cached_gaussian": float(np_state[4]),
+        },
+        "torch": torch.get_rng_state(),
+    }
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _to_plain(obj):
+    if isinstance(obj, tuple):
+        return [_to_plain(o) for o in obj]
+    return obj
+
+
+def set_rng_state(state: Mapping) -> None:
+    """Restore what :func:`get_rng_state` returned."""
+    py = state["python"]
+    random.setstate((py[0], tuple(py[1]), py[2]))
+    n = state["numpy"]
+    np.random.set_state(
+        (n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"], n["cached_gaussian"])
+    )
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        cuda_states = state["cuda"]
+        if len(cuda_states) == torch.cuda.device_count():
+            torch.cuda.set_rng_state_all(cuda_states)
+
+
+# ---------------------------------------------------------------------------------------- paths
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def find_checkpoint(path: str | os.PathLike) -> Path:
+    """The checkpoint directory that ``path`` designates.
+
+    Accepted: a checkpoint directory (holding ``manifest.json``), a checkpoints root (its
+    ``latest``), or a run directory with a ``checkpoints/`` sub-directory.
+    """
+    p = Path(path).expanduser()
+    if not p.exists():
+        raise CheckpointError(f"Checkpoint path {str(p)!r} does not exist.")
+    if (p / "manifest.json").is_file():
+        return p
+    for root in (p, p / "checkpoints"):
+        latest = root / "latest"
+        if latest.is_file():
+            target = root / latest.read_text().strip()
+            if not (target / "manifest.json").is_file():
+                raise CheckpointError(
+                    f"{str(latest)!r} points to {str(target)!r}, which is not a complete checkpoint "
+                    "(no manifest.json)."
+                )
+            return target
+        steps = sorted(d for d in root.glob(f"{_PREFIX}*") if (d / "manifest.json").is_file()) if root.is_dir() else []
+        if steps:
+            return steps[-1]
+    raise CheckpointError(
+        f"No checkpoint found at {str(p)!r}: expected a checkpoint directory with a manifest.json, a "
+        "checkpoints directory with a 'latest' file, or a run directory containing 'checkpoints/'."
+    )
+
+
+def read_manifest(path: str | os.PathLike) -> dict:
+    """The manifest of the checkpoint at ``path`` (see :func:`find_checkpoint`), checked."""
+    ckpt = find_checkpoint(path)
+    try:
+        manifest = json.loads((ckpt / "manifest.json").read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise CheckpointError(f"Checkpoint {str(ckpt)!r} has an unreadable manifest.json: {err}.") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise CheckpointError(f"{str(ckpt)!r} is not a {FORMAT} checkpoint (bad manifest.json).")
+    if manifest.get("version") != VERSION:
+        raise CheckpointError(
+            f"Checkpoint {str(ckpt)!r} has format version {manifest.get('version')!r}; this code reads "
+            f"version {VERSION}."
+        )
+    manifest["path"] = str(ckpt)
+    return manifest
+
+
+# ---------------------------------------------------------------------------------------- saver
+class Checkpointer:
+    """Saves and restores training state under ``root``, keeping the ``keep`` newest checkpoints.
+
+    Args:
+        root: the checkpoints directory (created if needed).
+        metadata: JSON-serialisable facts about the run that a resumed run must share (env,
+            network sizes, estimator...). :meth:`load` compares them key by key.
+        keep: how many checkpoints to keep (older ones are deleted after a successful save).
+
+    Any object with ``state_dict()`` / ``load_state_dict()`` can be stored (modules, optimizers,
+    schedulers, loggers); replay buffers go through ``buffers=`` (``dumps`` / ``loads``).
+    """
+
+    def __init__(self, root: str | os.PathLike, metadata: Mapping[str, Any] | None = None, keep: int = 2) -> None:
+        if keep < 1:
+            raise ValueError(f"keep must be >= 1, got {keep}.")
+        self.root = Path(root)
+        self.metadata = dict(metadata or {})
+        self.keep = keep
+        json.dumps(self.metadata)  # fail early on a non-serialisable value
+
+    def save(
+        self,
+        step: int,
+        objects: Mapping[str, Any],
+        *,
+        buffers: Mapping[str, Any] | None = None,
+        counters: Mapping[str, Any] | None = None,
+    ) -> Path:
+        """Write checkpoint ``step`` atomically and return its directory."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        name = f"{_PREFIX}{int(step):012d}"
+        final = self.root / name
+        tmp = self.root / f".tmp-{name}-{os.getpid()}"
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        tmp.mkdir()
+        state = {key: obj.state_dict() for key, obj in objects.items()}
+        state["rng"] = get_rng_state()
+        state["counters"] = dict(counters or {})
+        torch.save(state, tmp / "state.pt")
+        buffer_lens = {}
+        for key, rb in (buffers or {}).items():
+            rb.dumps(tmp / key)
+            buffer_lens[key] = len(rb)
+        manifest = {
+            "format": FORMAT,
+            "version": VERSION,
+            "step": int(step),
+            "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "metadata": self.metadata,
+            "objects": sorted(objects),
+            "buffers": buffer_lens,
+            "counters": _json_safe(counters or {}),
+            "state_bytes": (tmp / "state.pt").stat().st_size,
+            "state_sha256": _sha256(tmp / "state.pt"),
+        }
+        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+        latest_tmp = self.root / f".latest-{os.getpid()}"
+        latest_tmp.write_text(name)
+        os.replace(latest_tmp, self.root / "latest")
+        self._prune()
+        return final
+
+    def _prune(self) -> None:
+        steps = sorted(d for d in self.root.glob(f"{_PREFIX}*") if d.is_dir())
+        for old in steps[: -self.keep]:
+            shutil.rmtree(old, ignore_errors=True)
+
+    def check_metadata(self, manifest: Mapping) -> None:
+        """Raise :class:`CheckpointError` listing every metadata key that differs from this run."""
+        theirs = manifest.get("metadata", {})
+        diffs = []
+        for key in sorted(set(theirs) | set(self.metadata)):
+            a, b = theirs.get(key, "<missing>"), self.metadata.get(key, "<missing>")
+            if a != b:
+                diffs.append(f"{key}: checkpoint {a!r}, this run {b!r}")
+        if diffs:
+            raise CheckpointError(
+                f"Checkpoint {manifest.get('path')!r} does not match this run: " + "; ".join(diffs) + "."
+            )
+
+    def load(
+        self,
+        path: str | os.PathLike,
+        objects: Mapping[str, Any],
+        *,
+        buffers: Mapping[str, Any] | None = None,
+        restore_rng: bool = True,
+    ) -> dict:
+        """Restore ``objects`` and ``buffers`` in place from the checkpoint at ``path``; return the
+        saved counters."""
+        manifest = read_manifest(path)
+        ckpt = Path(manifest["path"])
+        self.check_metadata(manifest)
+        state_file = ckpt / "state.pt"
+        if not state_file.is_file():
+            raise CheckpointError(f"Checkpoint {str(ckpt)!r} has no state.pt.")
+        size = state_file.stat().st_size
+        if size != manifest.get("state_bytes") or _sha256(state_file) != manifest.get("state_sha256"):
+            raise CheckpointError(
+                f"Checkpoint file {str(state_file)!r} is corrupt: its size/checksum ({size} bytes) differ "
+                f"from the manifest's ({manifest.get('state_bytes')} bytes). Resume from an older "
+                "checkpoint (see the directory's step_* folders)."
+            )
+        try:
+            state = torch.load(state_file, map_location="cpu", weights_only=True)
+        except Exception as err:
+            raise CheckpointError(f"Checkpoint file {str(state_file)!r} cannot be read: {err}") from None
+        missing = [k for k in objects if k not in state]
+        if missing:
+            raise CheckpointError(
+                f"Checkpoint {str(ckpt)!r} lacks the states {missing}; it holds {manifest.get('objects')}."
+            )
+        for key, obj in objects.items():
+            try:
+                obj.load_state_dict(state[key])
+            except Exception as err:
+                raise CheckpointError(
+                    f"Checkpoint {str(ckpt)!r}: the saved state of {key!r} does not fit this run's "
+                    f"{type(obj).__name__}: {err}"
+                ) from None
+        saved_buffers = manifest.get("buffers", {})
+        for key, rb in (buffers or {}).items():
+            if key not in saved_buffers or not (ckpt / key).is_dir():
+                raise CheckpointError(f"Checkpoint {str(ckpt)!r} has no replay buffer {key!r}.")
+            try:
+                rb.loads(ckpt / key)
+            except Exception as err:
+                raise CheckpointError(
+                    f"Checkpoint {str(ckpt)!r}: replay buffer {key!r} cannot be loaded: {type(err).__name__}: {err}"
+                ) from None
+            if len(rb) != saved_buffers[key]:
+                raise CheckpointError(
+                    f"Checkpoint {str(ckpt)!r}: replay buffer {key!r} holds {len(rb)} items after loading, "
+                    f"the manifest says {saved_buffers[key]}: the buffer files are corrupt."
+                )
+        if restore_rng:
+            set_rng_state(state["rng"])
+        return dict(state.get("counters", {}))
+
+
+def _json_safe(d: Mapping) -> dict:
+    out = {}
+    for k, v in d.items():
+        try:
+            json.dumps(v)
+            out[k] = v
+        except TypeError:
+            out[k] = repr(v)
+    return out
+
+
+# ---------------------------------------------------------------------------------------- signals
+class GracefulInterrupt:
+    """Turns SIGTERM and the first Ctrl-C (SIGINT) into a flag the training loop polls.
+
+    Inside the ``with`` block, a SIGTERM or a first SIGINT sets :attr:`requested` (and
+    :attr:`signal_name`); the loop then checkpoints at the end of its current iteration and
+    stops. A second Ctrl-C raises ``KeyboardInterrupt`` at once. The previous handlers are
+    restored on exit. Only installed in the main thread (elsewhere it is a no-op flag).
+
+    Examples:
+        >>> import os, signal
+        >>> with GracefulInterrupt() as stop:
+        ...     os.kill(os.getpid(), signal.SIGTERM)
+        ...     stop.requested, stop.signal_name
+        (True, 'SIGTERM')
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.signal_name: str | None = None
+        self._previous: dict = {}
+
+    def _handler(self, signum, frame) -> None:
+        if signum == signal.SIGINT and self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        self.signal_name = signal.Signals(signum).name
+
+    def __enter__(self) -> "GracefulInterrupt":
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self._previous[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()

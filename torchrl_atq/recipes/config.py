@@ -1,0 +1,336 @@
+"""Validation of the recipes' Hydra configs: every mistake is reported before training starts.
+
+Hydra already rejects unknown keys (the configs are in struct mode) and unknown group options
+(``env=foo`` lists the available ones). This module checks the *values*: each problem becomes one
+line of a :class:`ConfigError` that says which key is wrong, what it holds and what is accepted;
+all problems are reported at once.
+
+Examples:
+    >>> from omegaconf import OmegaConf
+    >>> cfg = OmegaConf.create({"estimator": {"kind": "atq", "max_level": 0, "beta": -1.0,
+    ...                                       "base_level": "adaptive"}})
+    >>> try:
+    ...     check_estimator_config(cfg.estimator)
+    ... except ConfigError as err:
+    ...     print(err)
+    Invalid configuration:
+      - estimator.max_level must be an integer in [1, 30], got 0.
+      - estimator.beta must be a finite number >= 0, got -1.0.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import Any
+
+from torchrl_atq.estimators import ESTIMATORS, MAX_LEVEL_LIMIT, TWO_LEVEL_ESTIMATORS
+from torchrl_atq.qmc import SCRAMBLES
+
+__all__ = [
+    "ConfigError",
+    "Checker",
+    "MUJOCO_V5_ENVS",
+    "ADAPTIVE",
+    "check_estimator_config",
+    "check_online_config",
+    "resolve_device",
+]
+
+#: the Gymnasium MuJoCo -v5 ids the env group covers (any registered Gymnasium id is accepted)
+MUJOCO_V5_ENVS = (
+    "Ant-v5",
+    "HalfCheetah-v5",
+    "Hopper-v5",
+    "Humanoid-v5",
+    "HumanoidStandup-v5",
+    "InvertedDoublePendulum-v5",
+    "InvertedPendulum-v5",
+    "Pusher-v5",
+    "Reacher-v5",
+    "Swimmer-v5",
+    "Walker2d-v5",
+)
+#: ``estimator.base_level`` value that turns on the reward-driven base level (eq. 11)
+ADAPTIVE = "adaptive"
+LOGGER_BACKENDS = ("csv", "tensorboard", "wandb", "none")
+STORAGES = ("tensor", "memmap")
+ACTIVATIONS = ("relu", "tanh", "elu", "silu", "leaky_relu")
+
+
+class ConfigError(ValueError):
+    """A configuration value is wrong; the message lists every problem found."""
+
+
+class Checker:
+    """Collects configuration problems and raises them together.
+
+    Examples:
+        >>> c = Checker()
+        >>> c.integer("optim.batch_size", 0, low=1)
+        False
+        >>> c.choice("logger.backend", "csvv", ("csv", "wandb"))
+        False
+        >>> c.raise_if_any()
+        Traceback (most recent call last):
+        ...
+        torchrl_atq.recipes.config.ConfigError: Invalid configuration:
+          - optim.batch_size must be an integer >= 1, got 0.
+          - logger.backend must be one of 'csv', 'wandb', got 'csvv'.
+    """
+
+    def __init__(self) -> None:
+        self.errors: list[str] = []
+
+    def fail(self, message: str) -> None:
+        self.errors.append(message)
+
+    def integer(self, key: str, value: Any, low: int | None = None, high: int | None = None) -> bool:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+        ok = ok and (low is None or value >= low) and (high is None or value <= high)
+        if not ok:
+            if low is not None and high is not None:
+                rng = f"an integer in [{low}, {high}]"
+            elif low is not None:
+                rng = f"an integer >= {low}"
+            else:
+                rng = "an integer"
+            self.fail(f"{key} must be {rng}, got {value!r}.")
+        return ok
+
+    def number(
+        self,
+        key: str,
+        value: Any,
+        low: float | None = None,
+        high: float | None = None,
+        low_open: bool = False,
+        high_open: bool = False,
+    ) -> bool:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        if ok and low is not None:
+            ok = value > low if low_open else value >= low
+        if ok and high is not None:
+            ok = value < high if high_open else value <= high
+        if not ok:
+            parts = []
+            if low is not None:
+                parts.append(f"{'>' if low_open else '>='} {low:g}")
+            if high is not None:
+                parts.append(f"{'<' if high_open else '<='} {high:g}")
+            rng = " and ".join(parts)
+            self.fail(f"{key} must be a finite number{' ' + rng if rng else ''}, got {value!r}.")
+        return ok
+
+    def choice(self, key: str, value: Any, accepted: Iterable[Any]) -> bool:
+        accepted = tuple(accepted)
+        if value not in accepted:
+            self.fail(f"{key} must be one of {', '.join(map(repr, accepted))}, got {value!r}.")
+            return False
+        return True
+
+    def raise_if_any(self) -> None:
+        if self.errors:
+            raise ConfigError("Invalid configuration:\n" + "\n".join(f"  - {e}" for e in self.errors))
+
+
+def check_estimator_config(est, checker: Checker | None = None, prefix: str = "estimator") -> None:
+    """Check an ``estimator`` node: ``kind``, ``max_level`` (M), ``beta``, ``base_level`` and,
+    if present, ``scramble`` and ``level_decay``.
+
+    ``base_level`` is ``"adaptive"`` (eq. 11 from the latest return; needs a base level to adapt,
+    so not for ``stochastic_qmc`` or ``sac``) or a fixed integer ``0 <= b < M``.
+    """
+    own = checker is None
+    c = checker or Checker()
+    kind = est.get("kind")
+    kind_ok = c.choice(f"{prefix}.kind", kind, ESTIMATORS)
+    m = est.get("max_level")
+    m_ok = c.integer(f"{prefix}.max_level", m, 1, MAX_LEVEL_LIMIT)
+    c.number(f"{prefix}.beta", est.get("beta"), low=0.0)
+    b = est.get("base_level")
+    if b == ADAPTIVE:
+        if kind_ok and kind in ("stochastic_qmc", "sac"):
+            c.fail(
+                f"{prefix}.base_level={ADAPTIVE!r} is meaningless for {prefix}.kind={kind!r} "
+                f"(it has no base level); use a fixed integer such as 0. Adaptive base levels "
+                f"work with: {', '.join(repr(k) for k in ESTIMATORS if k not in ('stochastic_qmc', 'sac'))}."
+            )
+    elif not (isinstance(b, int) and not isinstance(b, bool)):
+        c.fail(f"{prefix}.base_level must be {ADAPTIVE!r} or an integer 0 <= b < max_level, got {b!r}.")
+    elif m_ok and not 0 <= b < m:
+        extra = ""
+        if kind in ("qmc", "mc"):
+            extra = f" ({prefix}.kind={kind!r} uses 2^base_level points)"
+        c.fail(f"{prefix}.base_level must satisfy 0 <= b < max_level={m}, got {b}{extra}.")
+    if "scramble" in est:
+        c.choice(f"{prefix}.scramble", est.get("scramble"), SCRAMBLES)
+    if "level_decay" in est:
+        c.number(f"{prefix}.level_decay", est.get("level_decay"), low=0.0, low_open=True)
+    if own:
+        c.raise_if_any()
+
+
+def _check_env_name(c: Checker, key: str, name: Any) -> None:
+    if not isinstance(name, str):
+        c.fail(f"{key} must be a Gymnasium environment id (a string), got {name!r}.")
+        return
+    try:
+        import gymnasium as gym
+
+        gym.spec(name)
+    except Exception as err:  # gymnasium raises several error types for unknown / unloadable ids
+        c.fail(
+            f"{key}={name!r} is not a registered Gymnasium environment ({type(err).__name__}: "
+            f"{str(err).splitlines()[0] if str(err) else ''}). The env config group covers: "
+            f"{', '.join(MUJOCO_V5_ENVS)}; any registered Gymnasium id is accepted."
+        )
+
+
+def resolve_device(device: Any):
+    """``None`` / ``"auto"`` -> CUDA when available, else CPU; otherwise the named device.
+
+    Raises :class:`ConfigError` for an unknown device string or CUDA asked for without CUDA.
+
+    Examples:
+        >>> resolve_device("cpu")
+        device(type='cpu')
+    """
+    import torch
+
+    if device in (None, "auto"):
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as err:
+        raise ConfigError(
+            f"Invalid configuration:\n  - device={device!r} is not a torch device ({err}); "
+            "accepted: null/'auto', 'cpu', 'cuda', 'cuda:N', 'mps'."
+        ) from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(
+            f"Invalid configuration:\n  - device={device!r} but CUDA is not available on this "
+            "machine; use device=cpu or device=auto."
+        )
+    return dev
+
+
+def check_online_config(cfg) -> None:
+    """Check every value of the online recipe's config (``conf/online.yaml``); raise one
+    :class:`ConfigError` listing all problems."""
+    c = Checker()
+    c.integer("seed", cfg.seed, 0)
+    if cfg.num_threads is not None:
+        c.integer("num_threads", cfg.num_threads, 1)
+    _check_env_name(c, "env.name", cfg.env.name)
+    c.number("env.beta", cfg.env.beta, low=0.0)
+    c.integer("env.max_level", cfg.env.max_level, 1, MAX_LEVEL_LIMIT)
+    if cfg.env.solved_return is not None:
+        c.number("env.solved_return", cfg.env.solved_return)
+    check_estimator_config(cfg.estimator, c)
+
+    col = cfg.collector
+    ok_total = c.integer("collector.total_frames", col.total_frames, 1)
+    ok_fpb = c.integer("collector.frames_per_batch", col.frames_per_batch, 1)
+    if ok_total and ok_fpb and col.total_frames % col.frames_per_batch:
+        c.fail(
+            f"collector.total_frames={col.total_frames} must be a multiple of "
+            f"collector.frames_per_batch={col.frames_per_batch} (so that a run, resumed or not, "
+            "ends at exactly total_frames)."
+        )
+    c.integer("collector.init_random_frames", col.init_random_frames, 0)
+    c.integer("collector.num_workers", col.num_workers, 1)
+    c.integer("collector.max_episode_steps", col.max_episode_steps, 1)
+
+    rb = cfg.replay_buffer
+    c.integer("replay_buffer.size", rb.size, 1)
+    c.choice("replay_buffer.storage", rb.storage, STORAGES)
+
+    opt = cfg.optim
+    c.number("optim.lr", opt.lr, low=0.0, low_open=True)
+    c.number("optim.weight_decay", opt.weight_decay, low=0.0)
+    c.number("optim.adam_eps", opt.adam_eps, low=0.0, low_open=True)
+    c.integer("optim.batch_size", opt.batch_size, 1)
+    c.number("optim.utd_ratio", opt.utd_ratio, low=0.0, low_open=True)
+    c.number("optim.gamma", opt.gamma, low=0.0, high=1.0, low_open=True)
+    c.number("optim.target_update_polyak", opt.target_update_polyak, low=0.0, high=1.0, high_open=True)
+    c.number("optim.alpha_init", opt.alpha_init, low=0.0, low_open=True)
+    if opt.max_grad_norm is not None:
+        c.number("optim.max_grad_norm", opt.max_grad_norm, low=0.0, low_open=True)
+
+    net = cfg.network
+    c.integer("network.num_cells", net.num_cells, 1)
+    c.integer("network.depth", net.depth, 1)
+    c.choice("network.activation", net.activation, ACTIVATIONS)
+    c.integer("network.num_qvalue_nets", net.num_qvalue_nets, 1)
+
+    c.choice("loss.deactivate_vmap", cfg.loss.deactivate_vmap, ("auto", True, False))
+    c.integer("eval.interval_frames", cfg.eval.interval_frames, 0)
+    c.integer("eval.episodes", cfg.eval.episodes, 1)
+    c.integer("checkpoint.interval_frames", cfg.checkpoint.interval_frames, 0)
+    c.integer("checkpoint.keep", cfg.checkpoint.keep, 1)
+    c.choice("logger.backend", cfg.logger.backend, LOGGER_BACKENDS)
+    c.integer("logger.log_interval_frames", cfg.logger.log_interval_frames, 1)
+
+    comp = cfg.compile
+    if comp.cudagraphs and cfg.estimator.kind in TWO_LEVEL_ESTIMATORS:
+        c.fail(
+            f"compile.cudagraphs=true needs fixed tensor shapes, but estimator.kind="
+            f"{cfg.estimator.kind!r} draws a different number of points every update; use "
+            "cudagraphs only with 'sac', 'qmc' or 'mc' with a fixed base_level."
+        )
+    if comp.cudagraphs and cfg.estimator.base_level == ADAPTIVE:
+        c.fail("compile.cudagraphs=true needs a fixed estimator.base_level (adaptive b changes shapes).")
+    c.raise_if_any()
+    dev = resolve_device(cfg.device)
+    if comp.cudagraphs and dev.type != "cuda":
+        raise ConfigError("Invalid configuration:\n  - compile.cudagraphs=true needs a CUDA device.")
+
+
+#: config keys a resumed run may change (everything else must match the checkpoint)
+RESUMABLE_CHANGES = (
+    "resume",
+    "device",
+    "num_threads",
+    "progress_bar",
+    "collector.total_frames",
+    "collector.num_workers",
+    "eval",
+    "checkpoint",
+    "logger",
+    "compile",
+    "replay_buffer.scratch_dir",
+)
+
+
+def resume_metadata(cfg, specs: dict | None = None, recipe: str = "online") -> dict:
+    """The facts a resumed run must share with its checkpoint: every resolved config value except
+    :data:`RESUMABLE_CHANGES`, plus the env's observation / action sizes.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"seed": 0, "resume": None, "optim": {"lr": 3e-4},
+        ...                         "eval": {"episodes": 5}})
+        >>> resume_metadata(cfg, {"obs_dim": 4, "action_dim": 1})
+        {'action_dim': 1, 'obs_dim': 4, 'recipe': 'online', 'optim.lr': 0.0003, 'seed': 0}
+    """
+    from omegaconf import OmegaConf
+
+    flat: dict = {"recipe": recipe}
+    if specs is not None:
+        flat["obs_dim"] = int(specs["obs_dim"])
+        flat["action_dim"] = int(specs["action_dim"])
+
+    def walk(node, prefix):
+        for key, value in node.items():
+            name = f"{prefix}{key}"
+            if any(name == k or name.startswith(k + ".") for k in RESUMABLE_CHANGES):
+                continue
+            if isinstance(value, dict):
+                walk(value, name + ".")
+            else:
+                flat[name] = value
+
+    container = OmegaConf.to_container(cfg, resolve=True)
+    container.pop("hydra", None)
+    walk(container, "")
+    return dict(sorted(flat.items(), key=lambda kv: (kv[0] not in ("recipe", "obs_dim", "action_dim"), kv[0])))

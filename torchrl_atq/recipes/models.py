@@ -1,0 +1,140 @@
+"""SAC actor / critic factories (TorchRL SAC recipe style) and the ATQ loss factory.
+
+The actor is an MLP -> :class:`~tensordict.nn.NormalParamExtractor` -> :class:`~torchrl.modules.TanhNormal`
+bounded by the action spec; the critic an MLP on ``[observation, action]``. Both are built
+eagerly from the sizes (no lazy layers), so they can be checkpointed before any forward pass.
+
+Examples:
+    >>> import torch
+    >>> from torchrl.data import Bounded
+    >>> spec = Bounded(-3 * torch.ones(1), 3 * torch.ones(1), (1,))
+    >>> actor, qvalue = make_sac_models(4, spec, num_cells=16, depth=2)
+    >>> loss = make_atq_loss(actor, qvalue, estimator="atq", max_level=4, base_level=3,
+    ...                      num_qvalue_nets=3, seed=0)
+    >>> loss.qvalue_network_params.batch_size, loss.estimator
+    (torch.Size([3]), 'atq')
+"""
+from __future__ import annotations
+
+import torch
+from tensordict.nn import NormalParamExtractor, TensorDictModule
+from torch import nn
+from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+
+from torchrl_atq.loss import ATQSACLoss
+from torchrl_atq.sampler import SobolNormalSampler
+
+__all__ = ["ACTIVATIONS", "make_sac_models", "make_atq_loss"]
+
+ACTIVATIONS = {
+    "relu": nn.ReLU,
+    "tanh": nn.Tanh,
+    "elu": nn.ELU,
+    "silu": nn.SiLU,
+    "leaky_relu": nn.LeakyReLU,
+}
+
+
+def _activation(name: str):
+    try:
+        return ACTIVATIONS[name]
+    except KeyError:
+        raise ValueError(f"Unknown activation {name!r}; accepted: {', '.join(map(repr, ACTIVATIONS))}.") from None
+
+
+def make_sac_models(
+    obs_dim: int,
+    action_spec,
+    *,
+    num_cells: int = 256,
+    depth: int = 2,
+    activation: str = "relu",
+    observation_key: str = "observation",
+    scale_lb: float = 1e-4,
+    device: torch.device | str = "cpu",
+) -> tuple[ProbabilisticActor, ValueOperator]:
+    """``(actor, qvalue)`` for SAC: ``depth`` hidden layers of ``num_cells`` units each.
+
+    Args:
+        obs_dim: observation size. action_spec: the env's (bounded) action spec; the TanhNormal
+            is rescaled to its low/high.
+        num_cells, depth, activation: the MLPs (TorchRL's SAC recipe: 256 x 2, ReLU).
+        observation_key: the observation entry of the tensordicts.
+        scale_lb: lower bound of the policy's scale (NormalParamExtractor's biased softplus).
+        device: where the parameters live.
+
+    One critic is returned; :func:`make_atq_loss` turns it into an ensemble of
+    ``num_qvalue_nets`` independently initialised copies (SAC-N for ``N > 1``).
+    """
+    if not isinstance(num_cells, int) or num_cells < 1 or not isinstance(depth, int) or depth < 1:
+        raise ValueError(f"num_cells and depth must be integers >= 1, got {num_cells!r}, {depth!r}.")
+    act = _activation(activation)
+    action_dim = int(action_spec.shape[-1])
+    cells = [num_cells] * depth
+    actor_net = nn.Sequential(
+        MLP(in_features=obs_dim, out_features=2 * action_dim, num_cells=cells, activation_class=act, device=device),
+        NormalParamExtractor(scale_mapping="biased_softplus_1.0", scale_lb=scale_lb),
+    )
+    low, high = action_spec.space.low, action_spec.space.high
+    actor = ProbabilisticActor(
+        TensorDictModule(actor_net, in_keys=[observation_key], out_keys=["loc", "scale"]),
+        in_keys=["loc", "scale"],
+        spec=action_spec.to(device),
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": low.to(device), "high": high.to(device), "tanh_loc": False},
+        return_log_prob=False,
+        default_interaction_type="random",
+    )
+    q_net = MLP(
+        in_features=obs_dim + action_dim, out_features=1, num_cells=cells, activation_class=act, device=device
+    )
+    qvalue = ValueOperator(q_net, in_keys=["action", observation_key])
+    return actor, qvalue
+
+
+def make_atq_loss(
+    actor,
+    qvalue,
+    *,
+    estimator: str = "atq",
+    max_level: int = 10,
+    base_level: int | None = None,
+    scramble: str = "owen",
+    level_decay: float = 1.0,
+    num_qvalue_nets: int = 2,
+    alpha_init: float = 1.0,
+    gamma: float = 0.99,
+    seed: int | None = None,
+    deactivate_vmap: bool = False,
+    device: torch.device | str = "cpu",
+) -> ATQSACLoss:
+    """An :class:`~torchrl_atq.loss.ATQSACLoss` (``estimator="sac"`` is exactly TorchRL's SACLoss)
+    with a sampler whose random stream is seeded by ``seed`` (so it is checkpointed with the loss).
+
+    The TD(0) value estimator is set with ``gamma``; ``target_entropy`` is SACLoss's ``"auto"``
+    (minus the action dimension).
+    """
+    generator = None
+    if seed is not None:
+        generator = torch.Generator(device=device).manual_seed(int(seed) + 7919)
+    sampler = SobolNormalSampler(
+        max_level=max_level,
+        base_level=base_level,
+        estimator=estimator,
+        scramble=scramble,
+        level_decay=level_decay,
+        generator=generator,
+    )
+    loss = ATQSACLoss(
+        actor_network=actor,
+        qvalue_network=qvalue,
+        sampler=sampler,
+        num_qvalue_nets=num_qvalue_nets,
+        loss_function="l2",
+        delay_actor=False,
+        delay_qvalue=True,
+        alpha_init=alpha_init,
+        deactivate_vmap=deactivate_vmap,
+    )
+    loss.make_value_estimator(gamma=gamma)
+    return loss
