@@ -282,7 +282,8 @@ def main(cfg: DictConfig) -> None:
                 counters["last_log_frames"] = frames
                 t_interval, frames_interval, updates_interval = time.perf_counter(), 0, 0
                 if not cfg.progress_bar:
-                    print(f"frames={frames} return={latest_return} b={sampler.base_level} "
+                    shown_b = None if est.kind == "sac" else metrics.get("train/base_level")
+                    print(f"frames={frames} return={latest_return} b={shown_b} "
                           f"points/update={metrics.get('train/num_points')} updates/s={metrics['train/updates_per_s']:.1f}",
                           flush=True)
             bar.update(n_frames, {"return": latest_return, "b": None if est.kind == "sac" else sampler.base_level,
