@@ -36,6 +36,11 @@ estimators:
     max_level: 7
     base_level: 6
     scramble: owen
+  QMC-32:                # plain QMC below ATQ's mean evaluated cost (40), for an equal-cost view
+    estimator: qmc
+    max_level: 6
+    base_level: 5
+    scramble: owen
   two-level MC G^MC(4), M=6:
     estimator: atq_mc
     max_level: 6

@@ -1,0 +1,160 @@
+"""benchmarks/estimator_accuracy.py: exactness of its block-sum evaluation, and a tiny run."""
+from __future__ import annotations
+
+import csv
+import importlib.util
+import math
+import pathlib
+import sys
+
+import pytest
+import torch
+
+from torchrl_atq.estimators import (
+    ESTIMATORS,
+    draw_level,
+    effective_base_level,
+    estimator_weights,
+    two_level_weights,
+)
+from torchrl_atq.loss import ATQSACLoss
+from torchrl_atq.qmc import scrambled_sobol_normal
+from torchrl_atq.sampler import SobolNormalSampler
+
+from conftest import make_actor, make_batch, make_qvalue
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+EPS32 = torch.finfo(torch.float32).eps
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("estimator_accuracy", ROOT / "benchmarks" / "estimator_accuracy.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+acc = _load()
+
+
+@pytest.mark.parametrize("estimator", [e for e in ESTIMATORS if e != "sac"])
+@pytest.mark.parametrize("decay", [1.0, 1.5])
+def test_block_sums_reproduce_every_library_weight_vector(estimator, decay):
+    """sum_i w_i h_i == c . B for every weight vector the library makes (float64, exact up to rounding)."""
+    M = 6
+    g = torch.Generator().manual_seed(0)
+    h = torch.randn(2**M, 5, generator=g, dtype=torch.float64)
+    blocks = torch.stack([h[sl].sum(0) for sl in acc.block_slices(M)])
+    for b in range(M):
+        be = effective_base_level(estimator, b)
+        xis = range(1, M - be + 1) if estimator in ("atq", "atq_mc", "stochastic_qmc") else [None]
+        for xi in xis:
+            w = estimator_weights(estimator, M, b, xi=xi, level_decay=decay)
+            direct = w @ h[: w.numel()]
+            scale = float((w.abs() @ h[: w.numel()].abs()).max())
+            assert torch.allclose(acc.combine(blocks, w), direct, rtol=0, atol=64 * 2**-52 * scale)
+
+
+def test_block_coefficients_reject_other_weights():
+    with pytest.raises(ValueError, match="dyadic"):
+        acc.block_coefficients(torch.tensor([0.1, 0.2, 0.3, 0.4], dtype=torch.float64))
+    with pytest.raises(ValueError, match="power of two"):
+        acc.block_coefficients(torch.ones(3, dtype=torch.float64))
+
+
+def test_block_gradients_equal_the_losss_own_atq_gradient():
+    """The benchmark's estimate equals ATQSACLoss.actor_loss's gradient with the library's sampler."""
+    torch.manual_seed(0)
+    actor, qvalue = make_actor(), make_qvalue()
+    loss = ATQSACLoss(actor, qvalue, sampler=acc.FixedPointsSampler(estimator="qmc", max_level=2, base_level=1),
+                      num_qvalue_nets=2)
+    states = make_batch((8,)).select("observation")
+    integrand = acc.ActorLossIntegrand("t", loss, states, "test", dim=2, chunk=8)
+    M, b, seed = 5, 2, 7
+    for trial in range(3):
+        # the loss's own path: a real sampler (draws xi, then the points, from one generator)
+        real = SobolNormalSampler(max_level=M, base_level=b, generator=torch.Generator().manual_seed(seed + trial))
+        fixed = loss.sampler
+        loss.sampler = real
+        value, _ = loss.actor_loss(states)
+        direct = torch.cat([x.reshape(-1) for x in torch.autograd.grad(value, integrand.params)]).double()
+        loss.sampler = fixed
+        # the same draw replayed: xi, then the full 2^(b+xi) point set, with the same generator
+        gen = torch.Generator().manual_seed(seed + trial)
+        xi = draw_level(M, b, generator=gen)
+        assert xi == real.last_xi
+        noise = scrambled_sobol_normal(2 ** (b + xi), 2, "owen", generator=gen)
+        blocks = integrand.block_gradients(noise)
+        w = two_level_weights(M, b, xi)
+        via_blocks = acc.combine(blocks, w)
+        # float32 network: each point's gradient is good to ~eps32 relative; the weights amplify
+        scale = float(acc.block_coefficients(w).abs() @ blocks.norm(dim=1))
+        # (measured: at most 0.3 eps32 * scale; allowed: 64)
+        assert float((via_blocks - direct).norm()) <= 64 * EPS32 * scale
+
+
+def test_checkpoint_round_trip(tmp_path):
+    model = {"env": "InvertedPendulum-v5", "num_cells": 8, "depth": 1, "activation": "relu", "num_qvalue_nets": 2}
+    a = acc.build_loss(model, seed=1)
+    b = acc.build_loss(model, seed=2)
+    with torch.no_grad():
+        a.log_alpha.fill_(-1.5)
+    first = next(iter(a.actor_network_params.keys(True, True)))
+    assert not torch.equal(a.actor_network_params.get(first), b.actor_network_params.get(first))
+    path = tmp_path / "ckpt.pt"
+    torch.save({"loss_state_dict": a.state_dict(), "model": model}, path)
+    acc.load_checkpoint(b, torch.load(path, weights_only=False))
+    for x, y in ((a.actor_network_params, b.actor_network_params), (a.qvalue_network_params, b.qvalue_network_params)):
+        assert all(torch.equal(x.get(k), y.get(k)) for k in x.keys(True, True))
+    assert float(b.log_alpha.detach()) == -1.5
+    # the other accepted format: flat state dicts of the two parameter sets
+    c = acc.build_loss(model, seed=3)
+    flat = lambda p: {".".join(k): v for k, v in p.items(True, True)}  # noqa: E731
+    acc.load_checkpoint(c, {"actor": flat(a.actor_network_params), "qvalue": flat(a.qvalue_network_params)})
+    assert all(torch.equal(a.qvalue_network_params.get(k), c.qvalue_network_params.get(k))
+               for k in a.qvalue_network_params.keys(True, True))
+    with pytest.raises(KeyError):
+        acc.load_checkpoint(c, {"actor": {}})
+    # a checkpoint of the recipes (torchrl_atq.recipes.checkpoint), found from its run directory
+    from torchrl_atq.recipes.checkpoint import Checkpointer
+
+    meta = {"env.name": model["env"], "network.num_cells": 8, "network.depth": 1, "network.activation": "relu",
+            "network.num_qvalue_nets": 2, "estimator.kind": "atq"}
+    Checkpointer(tmp_path / "run" / "checkpoints", metadata=meta).save(10, {"loss": a})
+    ckpt = acc.read_checkpoint(str(tmp_path / "run"))
+    assert ckpt["model"] == model and "step 10" in ckpt["source"]
+    d = acc.build_loss(ckpt["model"], seed=4)
+    acc.load_checkpoint(d, ckpt)
+    assert all(torch.equal(a.actor_network_params.get(k), d.actor_network_params.get(k))
+               for k in a.actor_network_params.keys(True, True))
+
+
+def test_tiny_benchmark_run(tmp_path):
+    M, toy_reps = 4, 128
+    out = acc.main([
+        "--out", str(tmp_path), "--max-level", str(M), "--replicates", "4", "--toy-replicates", str(toy_reps),
+        "--groups", "2", "--ref-level", "7", "--ref-sets", "2", "--env", "InvertedPendulum-v5",
+        "--states", "4", "--num-cells", "8", "--depth", "1", "--rollout-steps", "200", "--train-steps", "5",
+        "--train-batch", "16",
+    ])
+    for f in ("accuracy_toy.csv", "accuracy_random.csv", "accuracy_trained.csv", "slopes.csv", "equal_cost.csv",
+              "accuracy_toy.png", "accuracy_random.png", "accuracy_trained.png", "trained_checkpoint.pt"):
+        assert (tmp_path / f).stat().st_size > 0, f
+    rows = {(r["part"], r["estimator"], r["points"], r["level_decay"], r["level"]): r for r in out["rows"]}
+    for part in ("toy", "random", "trained"):
+        # exact identities: G(M-1) is the 2^M-point rule itself (p_1 = 1), for Sobol' and iid points
+        for decay in (1.0, 1.5):
+            for two, one, fam in (("atq", "qmc", "owen"), ("atq", "qmc", "lms"), ("atq_mc", "mc", "iid")):
+                x = rows[(part, two, fam, decay, M - 1)]["rmse"]
+                y = rows[(part, one, fam, "", M)]["rmse"]
+                assert math.isclose(x, y, rel_tol=1e-9), (part, two, fam, decay)
+        # a single Owen-scrambled point is uniform, so I_1 is one normal draw: same law as MC-1
+    toy = {k[1:]: v for k, v in rows.items() if k[0] == "toy"}
+    # toy MC-n: ||error||^2 ~ (200 / n) chi^2_2 / 2: mean 200 / n, sd = mean; 5 standard errors
+    for m in range(M + 1):
+        mse = toy[("mc", "iid", "", m)]["rmse"] ** 2
+        assert abs(mse * 2**m / 200.0 - 1) <= 5 / math.sqrt(toy_reps), m
+    with open(tmp_path / "slopes.csv") as f:
+        slopes = list(csv.DictReader(f))
+    assert {s["estimator"] for s in slopes} == {"qmc", "mc", "atq", "atq_mc"}

@@ -1,0 +1,127 @@
+"""The toy experiment (sota_scripts/toy.py) at a tiny size, checked against exact statistics.
+
+Tolerances are 5 standard errors of the quantity tested, with the standard deviation computed
+from the law of the estimator (not from the run), so a correct implementation fails with
+probability below ~1e-6 per check; the seeds are fixed, so the outcome is deterministic.
+"""
+from __future__ import annotations
+
+import importlib.util
+import math
+import pathlib
+import sys
+
+import pytest
+import torch
+
+from torchrl_atq.estimators import (
+    expected_evaluated_points,
+    expected_sample_size,
+    level_probabilities,
+    two_level_weights,
+)
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+Z = 5.0  # standard errors allowed
+
+
+def _load_toy():
+    spec = importlib.util.spec_from_file_location("toy_script", ROOT / "sota_scripts" / "toy.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
+
+
+toy = _load_toy()
+
+
+def _cfg(tmp_path, *overrides):
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose("toy", overrides=[f"out_dir={tmp_path}", *overrides])
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("toy")
+    cfg = _cfg(out, "steps=20", "seeds=[0,1]", "rmse_replicates=8", "plot=false")
+    runs, rows = toy.run(cfg)
+    return cfg, {r.name: r for r in runs}, {r["estimator"]: r for r in rows}
+
+
+def _size_moments(M: int, b: int) -> tuple[float, float, float, float]:
+    """Mean and variance of the drawn size 2^(b+xi) and of the evaluated count, xi ~ eq. 10."""
+    p = level_probabilities(M, b)  # the law itself is checked against eq. 10 below
+    sizes = torch.tensor([2.0 ** (b + k) for k in range(1, M - b + 1)], dtype=torch.float64)
+    evaluated = torch.tensor(
+        [float((two_level_weights(M, b, k) != 0).sum()) for k in range(1, M - b + 1)], dtype=torch.float64
+    )
+    mean_s, mean_e = float((p * sizes).sum()), float((p * evaluated).sum())
+    var_s = float((p * sizes**2).sum()) - mean_s**2
+    var_e = float((p * evaluated**2).sum()) - mean_e**2
+    return mean_s, var_s, mean_e, var_e
+
+
+def test_level_law_is_eq_10():
+    M, b = 6, 4
+    p = level_probabilities(M, b).tolist()
+    assert p == [2.0**-k for k in range(1, M - b)] + [2.0 ** -(M - b - 1)]
+
+
+def test_atq_mean_sample_count(tiny_run):
+    cfg, runs, rows = tiny_run
+    spec = cfg.estimators["ATQ G(4), M=6"]
+    M, b = int(spec.max_level), int(spec.base_level)
+    mean_s, var_s, mean_e, var_e = _size_moments(M, b)
+    # the paper's closed form (M - b + 1) 2^b = 48, and the library agrees with it
+    assert mean_s == (M - b + 1) * 2**b == expected_sample_size(M, b) == 48
+    assert mean_e == expected_evaluated_points(M, b) == 40  # xi = 1 drops the 16 base points
+    assert var_s == 256.0  # 32 or 64 points with probability 1/2 each
+    run = runs["ATQ G(4), M=6"]
+    k = len(run.drawn)
+    assert k == cfg.steps * len(cfg.seeds) * cfg.rmse_replicates
+    assert abs(sum(run.drawn) / k - mean_s) <= Z * math.sqrt(var_s / k)
+    assert abs(sum(run.evaluated) / k - mean_e) <= Z * math.sqrt(var_e / k)
+    assert set(run.drawn) <= {32, 64}
+    assert rows["ATQ G(4), M=6"]["drawn_expected"] == 48.0
+
+
+def test_mc_rmse_matches_exact_law(tiny_run):
+    """MC-n error: 2 sigma mean(X_i), ||.||^2 ~ (4 sigma^2 / n) chi^2_d: mean 4 sigma^2 d / n, sd = mean sqrt(2/d)."""
+    cfg, runs, _ = tiny_run
+    d, sigma = 2, float(cfg.sigma)
+    for name, n in (("SAC (MC-1)", 1), ("MC-50", 50)):
+        sq = torch.stack(runs[name].sq_err).flatten()
+        mean = 4 * sigma**2 * d / n
+        sd = mean * math.sqrt(2 / d)
+        assert abs(float(sq.mean()) - mean) <= Z * sd / math.sqrt(sq.numel()), name
+        assert all(x == n for x in runs[name].drawn)
+
+
+@pytest.mark.parametrize("name", ["ATQ G(4), M=6", "QMC-64", "two-level MC G^MC(4), M=6"])
+def test_estimators_are_unbiased(name):
+    """E[G] = -2 (phi - 1): the mean error of K estimates is within 5 standard errors of 0."""
+    spec = dict(_cfg("unused").estimators[name])
+    sampler = toy.make_sampler(spec, 2, torch.Generator().manual_seed(123))
+    phi = torch.tensor([-4.0, 6.0], dtype=torch.float64)
+    errs = torch.stack([toy.estimate_gradient(sampler, phi, 5.0) - toy.exact_gradient(phi) for _ in range(300)])
+    se = errs.std(0) / math.sqrt(errs.shape[0])
+    assert bool((errs.mean(0).abs() <= Z * se).all()), (errs.mean(0), se)
+
+
+def test_exact_gradient_is_the_derivative_of_J():
+    """J(phi) = E[Q~(phi + sigma X)] = -||phi - 1||^2 - d sigma^2 + 50; autograd of it is -2 (phi - 1)."""
+    phi = torch.tensor([0.3, -2.0], dtype=torch.float64, requires_grad=True)
+    J = -((phi - 1) ** 2).sum() - 2 * 25.0 + 50
+    (g,) = torch.autograd.grad(J, phi)
+    assert torch.allclose(g, toy.exact_gradient(phi.detach()))
+
+
+def test_outputs_and_plots(tmp_path):
+    cfg = _cfg(tmp_path, "steps=3", "seeds=[0]", "rmse_replicates=1", "plot=true")
+    _, rows = toy.run(cfg)
+    assert {r["estimator"] for r in rows} == set(cfg.estimators)
+    for f in ("toy_paths.png", "toy_rmse.png", "toy_summary.csv", "toy_rmse.csv"):
+        assert (tmp_path / f).stat().st_size > 0
