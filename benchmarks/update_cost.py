@@ -3,7 +3,8 @@
 For each n in --points, times a full update (loss forward, backward, Adam step, soft target
 update) on a batch of --batch states with 2 critics of 256x256 (HalfCheetah sizes: 17-dim
 observations, 6-dim actions). ATQSACLoss runs the plain-QMC kind with n = 2^b points so that n is
-fixed (the two-level kinds draw n at random; their cost at a given n is the same). It also
+fixed (the two-level kinds draw n at random; their cost at a given n is the same), once with
+each critic-call path of the actor term (``actor_critic_call="vmap"`` and ``"loop"``). It also
 reports the sampler's share of the ATQ step and the achieved GFLOP/s of the critic evaluation on
 the [n, N] actor batch against a plain matmul of the same shape measured in the same run.
 
@@ -107,6 +108,7 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--critics", type=int, default=2, help="ensemble size (SAC: 2; SAC-N: 10+)")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--out", default="benchmarks/results")
     args = parser.parse_args(argv)
@@ -120,7 +122,7 @@ def main(argv=None):
     actor, qvalue = make_modules(device)
 
     def build(cls, **kw):
-        loss = cls(actor, qvalue, num_qvalue_nets=2, **kw)
+        loss = cls(actor, qvalue, num_qvalue_nets=args.critics, **kw)
         loss.make_value_estimator(gamma=0.99)
         optim = torch.optim.Adam(loss.parameters(), lr=3e-4)
         return loss, optim, SoftUpdate(loss, eps=0.995)
@@ -129,7 +131,7 @@ def main(argv=None):
     sac_step = update_step(sac, sac_opt, sac_upd, batch)
     sac_ms, sac_min = time_it(sac_step, args.repeats, args.warmup, device)
     rows = []
-    print(f"device={device} threads={args.threads} batch={args.batch} critics=2x{CELLS}x{CELLS} "
+    print(f"device={device} threads={args.threads} batch={args.batch} critics={args.critics}x{CELLS}x{CELLS} "
           f"torch={torch.__version__} cpu={platform.processor() or platform.machine()} "
           f"load={os.getloadavg()[0]:.2f}")
     print(f"SACLoss full update: {sac_ms:.2f} ms (median), {sac_min:.2f} ms (min)")
@@ -140,9 +142,9 @@ def main(argv=None):
     print(" ".join(f"{h:>13}" for h in header))
     for n in args.points:
         b = int(math.log2(n))
-        for path, deactivate in (("vmap", False), ("loop", True)):
+        for path in ("vmap", "loop"):
             sampler = SobolNormalSampler(estimator="qmc", max_level=max(b + 1, 1), base_level=b)
-            loss, opt, upd = build(ATQSACLoss, sampler=sampler, deactivate_vmap=deactivate)
+            loss, opt, upd = build(ATQSACLoss, sampler=sampler, actor_critic_call=path)
             ms, ms_min = time_it(update_step(loss, opt, upd, batch), args.repeats, args.warmup, device)
             pair_sac, _ = time_it(sac_step, args.repeats, 1, device)
             s_ms, _ = time_it(lambda: sampler.sample(ACT, device=device), max(args.repeats, 20), 2, device)
@@ -150,39 +152,40 @@ def main(argv=None):
             td = batch.select("observation").expand(n, args.batch).clone()
             td["action"] = torch.rand(n, args.batch, ACT, device=device) * 2 - 1
             params = loss._cached_detached_qvalue_params
+            call = loss._loop_qnetworkN0 if path == "loop" else loss._vmap_qnetworkN0
 
-            def critic(td=td, params=params, loss=loss):
+            def critic(td=td, params=params, call=call):
                 with torch.no_grad():
-                    loss._vmap_qnetworkN0(td, params)
+                    call(td, params)
 
             c_ms, _ = time_it(critic, args.repeats, 1, device)
             rows_eval = n * args.batch
-            gflops = 2 * critic_flops(rows_eval) / (c_ms * 1e-3) / 1e9
+            gflops = args.critics * critic_flops(rows_eval) / (c_ms * 1e-3) / 1e9
             x = torch.randn(rows_eval, CELLS, device=device)
             w = torch.randn(CELLS, CELLS, device=device)
             m_ms, _ = time_it(lambda: x @ w, args.repeats, 1, device)
             mm_gflops = 2 * rows_eval * CELLS * CELLS / (m_ms * 1e-3) / 1e9
-            row = (n, path, round(ms, 2), round(ms_min, 2), round(pair_sac, 2), round(ms / pair_sac, 3),
-                   round(ms / n, 3),
-                   round(s_ms, 3), round(s_ms / ms, 4), round(gflops, 2), round(mm_gflops, 2))
+            row = dict(zip(header, (n, path, round(ms, 2), round(ms_min, 2), round(pair_sac, 2),
+                                    round(ms / pair_sac, 3), round(ms / n, 3), round(s_ms, 3),
+                                    round(s_ms / ms, 4), round(gflops, 2), round(mm_gflops, 2))))
             rows.append(row)
-            print(" ".join(f"{v:>13}" for v in row), flush=True)
+            print(" ".join(f"{v:>13}" for v in row.values()), flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "update_cost.csv", "w", newline="") as f:
-        writer = csv.writer(f)
-        writer.writerow(header)
+        writer = csv.DictWriter(f, fieldnames=header)
+        writer.writeheader()
         writer.writerows(rows)
     # the goals, stated as measured (never asserted: this is a benchmark, not a test)
-    by = {(r[0], r[1]): r for r in rows}
-    best = {n: min(by[(n, "vmap")][2], by[(n, "loop")][2]) for n in args.points}
+    by = {(r["n"], r["path"]): r for r in rows}
+    best = {n: min(by[(n, p)]["update_ms"] for p in ("vmap", "loop")) for n in args.points}
     print("\nGoals:")
     if 1 in best:
-        ratio = min(by[(1, p)][5] for p in ("vmap", "loop"))
+        ratio = min(by[(1, p)]["x_sac"] for p in ("vmap", "loop"))
         print(f"  ATQ n=1 / SACLoss (paired) = {ratio:.2f} (goal <= 1.1)")
     for n in args.points:
         if n >= 64:
-            share = min(by[(n, p)][9] for p in ("vmap", "loop"))
+            share = min(by[(n, p)]["sampler_share"] for p in ("vmap", "loop"))
             print(f"  sampler share at n={n}: {100 * share:.2f}% (goal <= 5%)")
     ns = sorted(best)
     if len(ns) >= 2:

@@ -169,16 +169,31 @@ def test_ensembles_and_lists(deactivate_vmap):
     assert torch.isfinite(listed(make_batch())["loss_actor"])
 
 
-def test_vmap_and_loop_give_the_same_actor_loss(actor, qvalue, batch):
-    a = ATQSACLoss(actor, qvalue, max_level=5, base_level=2,
-                   sampler=SobolNormalSampler(max_level=5, base_level=2, generator=torch.Generator().manual_seed(1)))
-    b = ATQSACLoss(actor, qvalue, deactivate_vmap=True,
-                   sampler=SobolNormalSampler(max_level=5, base_level=2, generator=torch.Generator().manual_seed(1)))
+@pytest.mark.parametrize("kwargs", [{"deactivate_vmap": True}, {"actor_critic_call": "loop"}])
+def test_vmap_and_loop_give_the_same_actor_loss(actor, qvalue, batch, kwargs):
+    def sampler():
+        return SobolNormalSampler(max_level=5, base_level=2, generator=torch.Generator().manual_seed(1))
+
+    a = ATQSACLoss(actor, qvalue, sampler=sampler(), actor_critic_call="vmap")
+    b = ATQSACLoss(actor, qvalue, sampler=sampler(), **kwargs)
+    assert (a.actor_critic_call, b.actor_critic_call) == ("vmap", "loop")
     b.load_state_dict(a.state_dict())
     b.sampler.generator.manual_seed(1)
     la, _ = a.actor_loss(batch)
     lb, _ = b.actor_loss(batch)
     assert torch.allclose(la, lb, atol=1e-5)
+    ga = torch.autograd.grad(la, list(a.actor_network_params.values(True, True)))
+    gb = torch.autograd.grad(lb, list(b.actor_network_params.values(True, True)))
+    assert all(torch.allclose(x, y, atol=1e-5) for x, y in zip(ga, gb))
+
+
+def test_auto_critic_call():
+    torch.manual_seed(0)
+    small = ATQSACLoss(make_actor(), make_qvalue(), num_qvalue_nets=2)
+    large = ATQSACLoss(make_actor(), make_qvalue(), num_qvalue_nets=10)
+    assert (small.actor_critic_call, large.actor_critic_call) == ("loop", "vmap")
+    with pytest.raises(ValueError, match="actor_critic_call"):
+        ATQSACLoss(make_actor(), make_qvalue(), actor_critic_call="fast")
 
 
 @pytest.mark.parametrize("value_type", [ValueEstimators.TD0, ValueEstimators.TD1, ValueEstimators.TDLambda])

@@ -9,6 +9,7 @@ from torch import Tensor
 from torch.distributions.utils import _sum_rightmost
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss
+from torchrl.objectives.utils import _vmap_func
 
 from torchrl_atq.estimators import check_estimator
 from torchrl_atq.sampler import SobolNormalSampler
@@ -98,8 +99,9 @@ class ATQSACLoss(SACLoss):
 
     with ``T`` the actor's squashing (tanh and the rescale to its low/high). The weighted
     log-probability ``sum_i w_i log pi(a_ij|s_j)`` feeds the alpha loss and the entropy output.
-    The critics are called once on the ``[n, N]`` batch through SACLoss's vmap over the
-    ensemble. ``estimator="sac"`` is exactly SACLoss (one independent sample per state).
+    Each critic is called once on the whole ``[n, N]`` batch (SACLoss's vmap over the ensemble,
+    or one call per critic: ``actor_critic_call``); points with zero weight are never evaluated.
+    ``estimator="sac"`` is exactly SACLoss (one independent sample per state).
 
     Args:
         actor_network, qvalue_network, value_network: as for :class:`~torchrl.objectives.SACLoss`.
@@ -112,6 +114,13 @@ class ATQSACLoss(SACLoss):
             (default ``M - 1``). scramble (str): default ``"owen"``. level_decay (float): default 1.
         sampler (SobolNormalSampler, optional): a sampler to share (e.g. with a
             :class:`~torchrl_atq.scheduler.BaseLevelScheduler` built before the loss).
+        actor_critic_call (str): how the actor term calls the critic ensemble on the ``[n, N]``
+            batch: ``"vmap"`` (SACLoss's vmap over the ensemble), ``"loop"`` (one call per critic,
+            TorchRL's pseudo-vmap) or ``"auto"`` (default: ``"loop"`` for ensembles of at most
+            ``auto_loop_max_critics`` critics, ``"vmap"`` above; ``deactivate_vmap=True`` always
+            loops). Both give the same values; on a CPU the loop was 2-3x faster for 2 critics at
+            n >= 16 (``benchmarks/update_cost.py``, docs/RESULTS.md). Either way the points are
+            never looped over.
         **kwargs: every other keyword of :class:`~torchrl.objectives.SACLoss`
             (``num_qvalue_nets``, ``deactivate_vmap``, ``reduction``, ``alpha_init``, ...).
 
@@ -165,8 +174,13 @@ class ATQSACLoss(SACLoss):
         scramble: str = "owen",
         level_decay: float = 1.0,
         sampler: SobolNormalSampler | None = None,
+        actor_critic_call: str = "auto",
         **kwargs,
     ) -> None:
+        if actor_critic_call not in ("auto", "vmap", "loop"):
+            raise ValueError(
+                f"actor_critic_call must be 'auto', 'vmap' or 'loop', got {actor_critic_call!r}."
+            )
         if sampler is None:
             sampler = SobolNormalSampler(
                 max_level=max_level,
@@ -183,6 +197,22 @@ class ATQSACLoss(SACLoss):
             )
         super().__init__(actor_network, qvalue_network, value_network, **kwargs)
         self.sampler = sampler
+        if actor_critic_call == "auto":
+            small = self.num_qvalue_nets <= self.auto_loop_max_critics
+            actor_critic_call = "loop" if (self.deactivate_vmap or small) else "vmap"
+        elif self.deactivate_vmap:
+            actor_critic_call = "loop"
+        self.actor_critic_call = actor_critic_call
+
+    #: largest ensemble for which ``actor_critic_call="auto"`` loops over the critics
+    auto_loop_max_critics = 4
+
+    def _make_vmap(self):
+        super()._make_vmap()
+        # one call per critic on the whole [n, N] batch (rebuilt with SACLoss's vmap functions)
+        self._loop_qnetworkN0 = _vmap_func(
+            self.qvalue_network, (None, 0), randomness=self.vmap_randomness, pseudo_vmap=True
+        )
 
     @property
     def estimator(self) -> str:
@@ -240,7 +270,8 @@ class ATQSACLoss(SACLoss):
         td_q = tensordict.select(*self.qvalue_network.in_keys, strict=False)
         td_q = td_q.expand(n, *tensordict.shape)
         td_q.set(self.tensor_keys.action, action)
-        td_q = self._vmap_qnetworkN0(td_q, self._cached_detached_qvalue_params)
+        call = self._loop_qnetworkN0 if self.actor_critic_call == "loop" else self._vmap_qnetworkN0
+        td_q = call(td_q, self._cached_detached_qvalue_params)
         min_q = td_q.get(self.tensor_keys.state_action_value).min(0)[0].squeeze(-1)
         if log_prob.shape != min_q.shape:
             raise RuntimeError(f"Losses shape mismatch: {log_prob.shape} and {min_q.shape}")
