@@ -155,6 +155,19 @@ def test_tiny_benchmark_run(tmp_path):
     for m in range(M + 1):
         mse = toy[("mc", "iid", "", m)]["rmse"] ** 2
         assert abs(mse * 2**m / 200.0 - 1) <= 5 / math.sqrt(toy_reps), m
+    # toy two-level MC: E[G | xi] = I and the points are iid, so MSE = var_h * sum_k p_k ||w_k||^2 with
+    # var_h = E||h(X) - I||^2 = 4 sigma^2 d = 200 (weights and p_k from the library); 5 standard errors
+    from torchrl_atq.estimators import level_probabilities
+
+    sq = acc.measure(acc.ToyIntegrand(), M, toy_reps, ["iid"], [1.0, 1.5], acc.ToyIntegrand().exact,
+                     torch.Generator().manual_seed(5))
+    for decay in (1.0, 1.5):
+        for b in range(M):
+            p = level_probabilities(M, b, decay)
+            theory = 200.0 * sum(float(p[k - 1]) * float((estimator_weights("atq_mc", M, b, xi=k, level_decay=decay) ** 2).sum())
+                                 for k in range(1, M - b + 1))
+            e = sq[("atq_mc", "iid", decay, b)]
+            assert abs(float(e.mean()) - theory) <= 5 * float(e.std()) / math.sqrt(e.numel()), (decay, b)
     with open(tmp_path / "slopes.csv") as f:
         slopes = list(csv.DictReader(f))
     assert {s["estimator"] for s in slopes} == {"qmc", "mc", "atq", "atq_mc"}
