@@ -1,0 +1,73 @@
+# Offline ATQ on an SAC-N backbone (sota_scripts/atq_sac_offline.py), D4RL-format / Minari datasets.
+# Defaults: the paper's halfcheetah-medium run (Table 3: M=8, beta=0.0000667) with CORL's SAC-N
+# settings (10 critics of 3x256, lr 3e-4, batch 256, 3M gradient steps). Examples:
+#   python sota_scripts/atq_sac_offline.py dataset=hopper_medium_replay estimator=sac seed=1
+#   python sota_scripts/atq_sac_offline.py dataset=local_halfcheetah_medium dataset.fraction=0.1
+#   python sota_scripts/atq_sac_offline.py -m experiment=data_fraction
+# The estimator group is the online recipe's (conf/estimator/*.yaml); it reads env.beta and
+# env.max_level, which here come from the dataset config.
+defaults:
+  - dataset: halfcheetah_medium
+  - estimator: atq
+  - _self_
+  - optional experiment: null
+
+seed: 0
+device: null          # null/auto: CUDA when available, else CPU
+num_threads: 1        # torch.set_num_threads on CPU; null leaves torch's default
+resume: null          # a run dir, its checkpoints/ dir or one checkpoint: continue that run
+progress_bar: true
+
+env:                  # the Gymnasium env the policy is evaluated in
+  name: ${dataset.env_name}
+  beta: ${dataset.beta}
+  max_level: ${dataset.max_level}
+
+scheduler:
+  feed: eval          # eval: eq. 11 fed the latest evaluation return; dataset: the dataset's mean episode return
+
+optim:
+  num_updates: 3_000_000         # gradient steps (CORL SAC-N: 3M)
+  batch_size: 256
+  actor_lr: 3.0e-4
+  critic_lr: 3.0e-4
+  alpha_lr: 3.0e-4
+  gamma: 0.99
+  target_update_polyak: 0.995    # tau = 0.005
+  alpha_init: 1.0
+  max_grad_norm: null
+
+network:
+  num_cells: 256
+  depth: 3                       # SAC-N / CORL: 3 hidden layers of 256
+  activation: relu
+  num_qvalue_nets: ${dataset.num_qvalue_nets}
+  scale_lb: 1.0e-4
+
+loss:
+  deactivate_vmap: false         # vmap over the critic ensemble (the fast path for SAC-N)
+
+eval:
+  interval_updates: 10_000       # deterministic rollouts every this many updates (0: only at the end)
+  episodes: 5
+  final_episodes: 10             # the paper's Table 1 used 100
+  max_steps: 1000
+
+checkpoint:
+  interval_updates: 50_000       # 0: only at the end and on SIGTERM / Ctrl-C
+  keep: 2
+
+logger:
+  backend: csv                   # csv, tensorboard, wandb, none
+  project: torchrl-atq
+  wandb_mode: online
+  log_interval_updates: 1000
+
+hydra:
+  run:
+    dir: runs/offline/${dataset.name}/${estimator.kind}/frac${dataset.fraction}/seed${seed}/${now:%Y%m%d-%H%M%S}
+  sweep:
+    dir: runs/offline/multirun/${now:%Y%m%d-%H%M%S}
+    subdir: ${dataset.name}_${estimator.kind}_frac${dataset.fraction}_seed${seed}_${hydra.job.num}
+  job:
+    chdir: false
