@@ -191,7 +191,10 @@ def test_auto_critic_call():
     torch.manual_seed(0)
     small = ATQSACLoss(make_actor(), make_qvalue(), num_qvalue_nets=2)
     large = ATQSACLoss(make_actor(), make_qvalue(), num_qvalue_nets=10)
-    assert (small.actor_critic_call, large.actor_critic_call) == ("loop", "vmap")
+    # the loop measured faster on the CPU for 2 and 10 critics (benchmarks/update_cost.py)
+    assert (small.actor_critic_call, large.actor_critic_call) == ("loop", "loop")
+    assert ATQSACLoss(make_actor(), make_qvalue(), num_qvalue_nets=10,
+                      actor_critic_call="vmap").actor_critic_call == "vmap"
     with pytest.raises(ValueError, match="actor_critic_call"):
         ATQSACLoss(make_actor(), make_qvalue(), actor_critic_call="fast")
 

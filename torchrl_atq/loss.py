@@ -116,11 +116,12 @@ class ATQSACLoss(SACLoss):
             :class:`~torchrl_atq.scheduler.BaseLevelScheduler` built before the loss).
         actor_critic_call (str): how the actor term calls the critic ensemble on the ``[n, N]``
             batch: ``"vmap"`` (SACLoss's vmap over the ensemble), ``"loop"`` (one call per critic,
-            TorchRL's pseudo-vmap) or ``"auto"`` (default: ``"loop"`` for ensembles of at most
-            ``auto_loop_max_critics`` critics, ``"vmap"`` above; ``deactivate_vmap=True`` always
-            loops). Both give the same values; on a CPU the loop was 2-3x faster for 2 critics at
-            n >= 16 (``benchmarks/update_cost.py``, docs/RESULTS.md). Either way the points are
-            never looped over.
+            TorchRL's pseudo-vmap) or ``"auto"`` (default: ``"loop"`` when the critics live on the
+            CPU or number at most ``auto_loop_max_critics``, ``"vmap"`` otherwise;
+            ``deactivate_vmap=True`` always loops). Both give the same values; on a 2-core CPU the
+            loop measured 1.4-2.9x faster at n >= 16 for 2 and for 10 critics
+            (``benchmarks/update_cost.py``, docs/RESULTS.md). Either way the points are never
+            looped over.
         **kwargs: every other keyword of :class:`~torchrl.objectives.SACLoss`
             (``num_qvalue_nets``, ``deactivate_vmap``, ``reduction``, ``alpha_init``, ...).
 
@@ -197,15 +198,18 @@ class ATQSACLoss(SACLoss):
             )
         super().__init__(actor_network, qvalue_network, value_network, **kwargs)
         self.sampler = sampler
-        if actor_critic_call == "auto":
-            small = self.num_qvalue_nets <= self.auto_loop_max_critics
-            actor_critic_call = "loop" if (self.deactivate_vmap or small) else "vmap"
-        elif self.deactivate_vmap:
-            actor_critic_call = "loop"
-        self.actor_critic_call = actor_critic_call
+        self._actor_critic_call = "loop" if self.deactivate_vmap else actor_critic_call
 
-    #: largest ensemble for which ``actor_critic_call="auto"`` loops over the critics
+    #: largest ensemble for which ``actor_critic_call="auto"`` loops over critics on an accelerator
     auto_loop_max_critics = 4
+
+    @property
+    def actor_critic_call(self) -> str:
+        """The resolved critic-call path of the actor term: ``"vmap"`` or ``"loop"``."""
+        if self._actor_critic_call != "auto":
+            return self._actor_critic_call
+        on_cpu = self.log_alpha.device.type == "cpu"
+        return "loop" if on_cpu or self.num_qvalue_nets <= self.auto_loop_max_critics else "vmap"
 
     def _make_vmap(self):
         super()._make_vmap()
