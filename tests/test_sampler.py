@@ -143,6 +143,14 @@ def test_bad_construction(kwargs, match):
         SobolNormalSampler(**{"dim": 2, **kwargs})
 
 
+def test_estimator_is_validated_when_switched():
+    s = SobolNormalSampler(dim=2, max_level=4, base_level=1)
+    s.estimator = "sac"
+    assert s.sample(batch_shape=(3,))[0].shape == (3, 1, 2)
+    with pytest.raises(ValueError, match="accepted"):
+        s.estimator = "quasi"
+
+
 def test_dim_errors():
     with pytest.raises(ValueError, match="has no dim"):
         SobolNormalSampler().sample()

@@ -95,7 +95,7 @@ class SobolNormalSampler(TensorDictModuleBase):
     ) -> None:
         super().__init__()
         self.dim = None if dim is None else as_int(dim, "dim", 1)
-        self.estimator = check_estimator(estimator)
+        self.estimator = estimator
         if scramble not in SCRAMBLES:
             raise ValueError(f"Unknown scramble {scramble!r}; accepted: {', '.join(map(repr, SCRAMBLES))}.")
         self.scramble = scramble
@@ -118,7 +118,16 @@ class SobolNormalSampler(TensorDictModuleBase):
         self.total_evaluated = 0
         self.num_draws = 0
 
-    # ------------------------------------------------------------------ base level
+    # ------------------------------------------------------------------ settings
+    @property
+    def estimator(self) -> str:
+        """The estimator kind; setting it validates the name (switches e.g. ``"qmc"`` <-> ``"sac"``)."""
+        return self._estimator
+
+    @estimator.setter
+    def estimator(self, value: str) -> None:
+        self._estimator = check_estimator(value)
+
     @property
     def base_level(self) -> int:
         """``b``; setting it validates ``0 <= b < max_level``."""
