@@ -10,8 +10,11 @@ experiment/. The loop reads top to bottom like TorchRL's sota-implementations/sa
 models -> loss -> collector -> replay buffer -> (collect, feed the base-level scheduler, update,
 evaluate, log, checkpoint). Plumbing lives in torchrl_atq/recipes/.
 
-A SIGTERM or a first Ctrl-C ends the run after the current batch with a checkpoint (exit status
-75); ``resume=<run dir>`` continues it to exactly ``collector.total_frames``.
+A SIGTERM or a first Ctrl-C stops the run at the next gradient-update boundary and checkpoints it
+(exit status 75; the updates still owed for the current batch are carried over); a second Ctrl-C
+aborts at once. ``resume=<run dir>`` continues to exactly ``collector.total_frames`` with the same
+replay buffer, optimizers, scheduler, sampler stream, counters and RNG states. The episode that
+was running when the run stopped is cut (the env is reset on resume).
 """
 from __future__ import annotations
 
@@ -44,6 +47,14 @@ EXIT_INTERRUPTED = 75  # EX_TEMPFAIL: stopped early with a checkpoint, resumable
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="online")
 def main(cfg: DictConfig) -> None:
+    summary = train(cfg, Path(HydraConfig.get().runtime.output_dir))
+    if not summary["finished"]:
+        sys.exit(EXIT_INTERRUPTED)
+
+
+def train(cfg: DictConfig, run_dir: Path) -> dict:
+    """One training run in ``run_dir`` (or, with ``cfg.resume``, in the checkpoint's run dir).
+    Returns the run summary (also written to ``summary.json``)."""
     # ------------------------------------------------------------------ setup
     check_online_config(cfg)  # every bad value is reported here, before anything is built
     device = resolve_device(cfg.device)
@@ -55,7 +66,7 @@ def main(cfg: DictConfig) -> None:
 
     resume_from = find_checkpoint(cfg.resume) if cfg.resume else None
     # a resumed run continues in its own directory (<run>/checkpoints/step_N)
-    run_dir = resume_from.parent.parent if resume_from else Path(HydraConfig.get().runtime.output_dir)
+    run_dir = resume_from.parent.parent if resume_from else Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
 
@@ -254,7 +265,11 @@ def main(cfg: DictConfig) -> None:
                 counters["update_credit"] += n_frames * cfg.optim.utd_ratio
                 n_updates = int(counters["update_credit"])
                 counters["update_credit"] -= n_updates
-                for _ in range(n_updates):
+                for i in range(n_updates):
+                    if stop.requested:  # stop between updates; the rest is done after a resume
+                        counters["update_credit"] += n_updates - i
+                        n_updates = i
+                        break
                     loss_td = update(replay_buffer.sample().to(device))
                     averages.add_td(loss_td, ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy",
                                               "num_points", "xi"), prefix="train/")
@@ -290,11 +305,11 @@ def main(cfg: DictConfig) -> None:
                                   "points": sampler.last_num_evaluated})
 
             # --- evaluation and checkpoints
-            if cfg.eval.interval_frames and frames - counters["last_eval_frames"] >= cfg.eval.interval_frames:
-                run_eval()
             if stop.requested:
                 interrupted = stop.signal_name
                 break
+            if cfg.eval.interval_frames and frames - counters["last_eval_frames"] >= cfg.eval.interval_frames:
+                run_eval()
             if (cfg.checkpoint.interval_frames and frames < cfg.collector.total_frames
                     and frames - counters["last_ckpt_frames"] >= cfg.checkpoint.interval_frames):
                 save_checkpoint()
@@ -314,6 +329,7 @@ def main(cfg: DictConfig) -> None:
         "replay_buffer_len": len(replay_buffer),
         "mean_points_per_update": sampler.total_evaluated / max(sampler.num_draws, 1),
         "checkpoint": str(path),
+        "run_dir": str(run_dir),
         **{k: v for k, v in counters.items() if not k.startswith("last_")},
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
@@ -322,9 +338,10 @@ def main(cfg: DictConfig) -> None:
     if interrupted is not None:
         print(f"Stopped by {interrupted} at {counters['frames']} frames; checkpoint {path}. "
               f"Continue with: resume={run_dir}", flush=True)
-        sys.exit(EXIT_INTERRUPTED)
-    print(f"Done: {counters['frames']} frames, {counters['updates']} updates, best eval {counters['best_eval']}, "
-          f"solved at {counters['solved_at_frames']} frames. Run dir: {run_dir}", flush=True)
+    else:
+        print(f"Done: {counters['frames']} frames, {counters['updates']} updates, best eval {counters['best_eval']}, "
+              f"solved at {counters['solved_at_frames']} frames. Run dir: {run_dir}", flush=True)
+    return summary
 
 
 if __name__ == "__main__":
