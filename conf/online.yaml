@@ -36,6 +36,7 @@ optim:
   gamma: 0.99
   target_update_polyak: 0.995
   alpha_init: 1.0
+  alpha_lr: null                 # learning rate of log(alpha); null: optim.lr
   max_grad_norm: null            # gradient clipping of each optimizer's params; null: off
 
 network:

@@ -114,7 +114,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     optimizers = {
         "optim_actor": adam(actor_params),
         "optim_critic": adam(critic_params),
-        "optim_alpha": torch.optim.Adam([loss.log_alpha], lr=cfg.optim.lr),
+        "optim_alpha": torch.optim.Adam([loss.log_alpha], lr=cfg.optim.alpha_lr or cfg.optim.lr),
     }
 
     # ------------------------------------------------------------------ replay buffer

@@ -422,3 +422,15 @@ def test_plot_on_produced_logs(estimator_runs, tmp_path):
         plot.main([str(tmp_path / "fig"), "--out", str(tmp_path / "o2")])
     with pytest.raises(SystemExit, match="logged metrics"):
         plot.main([str(root), "--out", str(tmp_path / "o3"), "--metric", "eval/nope"])
+
+
+@pytest.mark.slow
+def test_two_collector_workers(script, tmp_path):
+    """collector.num_workers=2 goes through MultiSyncCollector (one env per worker process)."""
+    summary = run_inprocess(
+        script, tmp_path / "run",
+        TINY + ["env=inverted_pendulum", "estimator=atq", "collector.num_workers=2", "eval.interval_frames=0"],
+    )
+    assert summary["finished"] and summary["frames"] == 200 and summary["replay_buffer_len"] == 200
+    assert summary["updates"] == expected_updates(200)
+    assert summary["episodes"] > 0

@@ -15,6 +15,10 @@ replay_buffer:
   size: 100_000
 optim:
   batch_size: 128
+  # log(alpha) at lr 3e-4 decays by at most ~3e-4 per update: alpha was still 0.15 after 8k
+  # updates and the entropy bonus dominated the 1-per-step reward (measured: neither ATQ nor SAC
+  # passed an eval return of 175 in 15k frames). 1e-3 is CleanRL's SAC value for alpha.
+  alpha_lr: 1.0e-3
 network:
   num_cells: 64
 eval:

@@ -254,6 +254,8 @@ def check_online_config(cfg) -> None:
     c.number("optim.gamma", opt.gamma, low=0.0, high=1.0, low_open=True)
     c.number("optim.target_update_polyak", opt.target_update_polyak, low=0.0, high=1.0, high_open=True)
     c.number("optim.alpha_init", opt.alpha_init, low=0.0, low_open=True)
+    if opt.alpha_lr is not None:
+        c.number("optim.alpha_lr", opt.alpha_lr, low=0.0, low_open=True)
     if opt.max_grad_norm is not None:
         c.number("optim.max_grad_norm", opt.max_grad_norm, low=0.0, low_open=True)
 
