@@ -434,3 +434,25 @@ def test_two_collector_workers(script, tmp_path):
     assert summary["finished"] and summary["frames"] == 200 and summary["replay_buffer_len"] == 200
     assert summary["updates"] == expected_updates(200)
     assert summary["episodes"] > 0
+
+
+def test_tensorboard_backend(script, tmp_path):
+    pytest.importorskip("tensorboard")
+    summary = run_inprocess(
+        script, tmp_path / "run",
+        TINY + ["env=inverted_pendulum", "estimator=sac", "collector.total_frames=150", "logger.backend=tensorboard"],
+    )
+    assert summary["finished"]
+    assert list((tmp_path / "run" / "logs").rglob("events.out.tfevents.*"))
+
+
+def test_figure_presets_sweep_the_paper_grid():
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        fig2 = compose("online", overrides=["experiment=fig2"], return_hydra_config=True)
+        fig4c = compose("online", overrides=["experiment=fig4c_atq_vs_qmc"], return_hydra_config=True)
+    params = fig2.hydra.sweeper.params
+    assert params.env.split(",") == ["hopper", "halfcheetah", "ant", "walker2d", "humanoidstandup", "humanoid"]
+    assert params.estimator == "atq,sac" and params.seed == "0,1,2"
+    assert fig4c.hydra.sweeper.params.estimator == "atq,qmc" and fig4c.env.name == "HalfCheetah-v5"
+    qmc = make_cfg(["experiment=fig4c_atq_vs_qmc", "estimator=qmc"])
+    assert 2 ** qmc.estimator.base_level == 256 and qmc.estimator.max_level == 10  # the paper's plain QMC
