@@ -68,7 +68,6 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     # a resumed run continues in its own directory (<run>/checkpoints/step_N)
     run_dir = resume_from.parent.parent if resume_from else Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
 
     # ------------------------------------------------------------------ env and models
     probe_env = make_env(cfg.env.name)
@@ -155,6 +154,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         print(f"Resumed {resume_from} at {counters['frames']} frames, {counters['updates']} updates, "
               f"replay buffer {len(replay_buffer)}.")
     frames_done = counters["frames"]
+    # written once the checkpoint (if any) is known to fit, so a refused resume leaves the run's record intact
+    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
 
     # ------------------------------------------------------------------ logger
     logger = make_logger(

@@ -230,6 +230,7 @@ def test_sigterm_then_resume_ends_at_total_frames(script, tmp_path):
     assert 12345.0 not in [v for _, v in scalars["train_updates"]]
     assert scalars["train_updates"][-1][1] == expected_updates(400)
 
+    config_before = (run_dir / "config.yaml").read_text()
     # resuming a finished run is refused with a clear message
     with pytest.raises(CheckpointError, match="already >= collector.total_frames=400"):
         run_inprocess(script, tmp_path / "unused", overrides + [f"resume={run_dir}"])
@@ -238,6 +239,7 @@ def test_sigterm_then_resume_ends_at_total_frames(script, tmp_path):
         run_inprocess(script, tmp_path / "unused",
                       [o for o in overrides if o != "collector.total_frames=400"]
                       + ["collector.total_frames=600", "estimator=sac", "estimator.max_level=4", f"resume={run_dir}"])
+    assert (run_dir / "config.yaml").read_text() == config_before  # refused resumes leave the record alone
 
 
 def test_resume_restores_state_exactly(script, tmp_path):
