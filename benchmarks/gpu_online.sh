@@ -24,11 +24,11 @@ fi
 
 for est in atq sac; do
   echo "=== HalfCheetah-v5 estimator=$est (M=10) for ${PER_RUN_S}s ==="
-  timeout -s TERM -k 90 "$PER_RUN_S" python sota_scripts/atq_sac_online.py \
-    env=halfcheetah estimator=$est seed=$SEED device=$DEVICE num_threads=null $EXTRA \
+  timeout --preserve-status -s TERM -k 90 "$PER_RUN_S" python sota_scripts/atq_sac_online.py \
+    env=halfcheetah estimator=$est seed=$SEED device=$DEVICE num_threads=null \
     collector.total_frames=1000000 collector.init_random_frames=5000 \
     eval.interval_frames=10000 eval.episodes=3 checkpoint.interval_frames=0 \
-    logger.log_interval_frames=1000 progress_bar=false hydra.run.dir="$OUT/$est"
+    logger.log_interval_frames=1000 progress_bar=false hydra.run.dir="$OUT/$est" $EXTRA
   rc=$?
   if [ "$rc" -ne 0 ] && [ "$rc" -ne 75 ]; then echo "run $est failed with status $rc"; exit "$rc"; fi
 done
@@ -47,4 +47,5 @@ for est in ("atq", "sac"):
     print(f"{est:10s} {s['frames']:8d} {s['updates']:8d} {sum(ups) / max(len(ups), 1):10.1f} "
           f"{s['mean_points_per_update']:10.2f}  {evals}")
 PY
-python sota_scripts/plot.py "$OUT" --out "$OUT/fig" --title "(GPU, ${PER_RUN_S}s per run)"
+python sota_scripts/plot.py "$OUT" --out "$OUT/fig" --title "(${PER_RUN_S}s per run)" || true
+python sota_scripts/plot.py "$OUT" --out "$OUT/fig_train" --metric train/episode_reward --title "(${PER_RUN_S}s per run)" || true

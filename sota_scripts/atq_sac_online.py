@@ -281,7 +281,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
 
             # --- logging
             frames = counters["frames"]
-            if frames - counters["last_log_frames"] >= cfg.logger.log_interval_frames or frames >= cfg.collector.total_frames:
+            if (frames - counters["last_log_frames"] >= cfg.logger.log_interval_frames
+                    or frames >= cfg.collector.total_frames or stop.requested):
                 dt = max(time.perf_counter() - t_interval, 1e-9)
                 metrics = averages.pop_means()
                 metrics.update({
