@@ -59,6 +59,8 @@ class _History:
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     check_offline_config(cfg)
     device = resolve_device(cfg.device)
+    if not (run_dir / "config.yaml").exists():  # read by sota_scripts/plot.py
+        (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     if cfg.num_threads is not None and device.type == "cpu":
         torch.set_num_threads(int(cfg.num_threads))
     torch.manual_seed(cfg.seed)
@@ -164,6 +166,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
                 metrics = {f"train/{k}": v / window_n for k, v in window.items()}
                 metrics["train/updates_per_s"] = window_n / dt
                 metrics["train/total_points"] = history.total_points
+                metrics["train/updates"] = updates  # the step is the update count (plot.py reads it)
                 log_metrics(logger, metrics, step=updates)
                 last = history.evaluations[-1] if history.evaluations else {}
                 bar.update(window_n, {"score": last.get("normalized_score"), "b": metrics["train/base_level"],

@@ -242,6 +242,7 @@ def cmd_random(args) -> None:
 
 
 def cmd_medium(args) -> None:
+    torch.set_num_threads(1)  # one rollout at a time: more threads only add overhead
     actor, info = load_policy(args.policy, args.env)
     env_id = info["env_id"]
     explore = ExplorationType.DETERMINISTIC if args.deterministic else ExplorationType.RANDOM
@@ -256,7 +257,8 @@ def cmd_medium(args) -> None:
     episodes = collect_episodes(env_id, args.steps, args.seed, act)
     write_outputs(args, "medium", env_id, episodes_to_rows(episodes), episodes,
                   {"policy": str(args.policy), "policy_eval_return": info.get("eval_return"),
-                   "policy_frames": info.get("frames"), "actions": explore.name.lower()})
+                   "policy_frames": info.get("frames"),
+                   "action_mode": "deterministic" if args.deterministic else "sampled"})
 
 
 def load_buffer_rows(path: str | Path) -> dict[str, np.ndarray]:

@@ -109,6 +109,7 @@ def test_short_offline_run(tmp_path, cheetah_file, estimator):
                "optim.num_updates=20", "eval.interval_updates=10", *TINY)
     summary = offline.run(cfg, tmp_path)
     assert summary["updates"] == 20 and summary["estimator"] == estimator
+    assert "estimator:\n  kind: " + estimator in (tmp_path / "config.yaml").read_text()  # for plot.py
     assert summary["transitions"] == 1200 - 2  # rows 999 (time limit) and 1199 (the cut) are timeouts: skipped
     assert summary["ref_origin"] == "metadata" and summary["ref_min_score"] == pytest.approx(-280.178953)
     evals = [json.loads(line) for line in (tmp_path / "evaluations.jsonl").read_text().splitlines()]
@@ -216,6 +217,7 @@ def test_make_dataset_medium_from_policy_snapshot_with_minari(tmp_path):
                        "--minari-id", "local/ip/medium-v0", "--minari-root", str(tmp_path / "minari")])
     ds = read_d4rl_hdf5(out, terminate_on_end=True)
     assert ds.metadata["kind"] == "medium" and ds.metadata["policy_eval_return"] == 12.0
+    assert ds.metadata["action_mode"] == "sampled"
     assert ds.metadata["ref_max_score"] == 1000.0 and len(ds) == 300
     # InvertedPendulum terminates: the same episodes, rewards and terminations through Minari
     mds = load_minari("local/ip/medium-v0", root=str(tmp_path / "minari"))
