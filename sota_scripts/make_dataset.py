@@ -263,16 +263,29 @@ def cmd_medium(args) -> None:
 
 def load_buffer_rows(path: str | Path) -> dict[str, np.ndarray]:
     """Rows of a saved replay buffer: a TensorDict memmap directory (``train``'s ``replay``), a
-    ``rb.dumps`` directory (its ``storage`` sub-folder) or a ``.pt`` file holding a TensorDict, in
-    TorchRL's layout (``observation``, ``action``, ``("next", ...)``), in collection order."""
+    ``ReplayBuffer.dumps`` directory (a recipe checkpoint's ``replay_buffer/``; filled part only,
+    unrolled if the ring buffer wrapped) or a ``.pt`` file holding a TensorDict, in TorchRL's layout
+    (``observation``, ``action``, ``("next", ...)``), in collection order. One environment only:
+    rows from several collector workers would interleave episodes."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"Replay buffer not found: {path}")
     if path.is_file():
         td = torch.load(path, map_location="cpu", weights_only=False)
+    elif (path / "storage" / "storage_metadata.json").is_file():
+        # ReplayBuffer.dumps (e.g. a checkpoint's replay_buffer/): the storage has the buffer's
+        # capacity; keep its filled length, oldest first when the ring buffer has wrapped
+        length = int(json.loads((path / "storage" / "storage_metadata.json").read_text())["len"])
+        td = TensorDict.load_memmap(path / "storage").reshape(-1)
+        capacity = td.shape[0]
+        td = td[:length]
+        writer = path / "writer" / "metadata.json"
+        if length == capacity and writer.is_file():
+            cursor = int(json.loads(writer.read_text()).get("cursor", 0)) % capacity
+            if cursor:
+                td = torch.cat([td[cursor:], td[:cursor]], 0)
     else:
-        target = path / "storage" if (path / "storage").is_dir() else path
-        td = TensorDict.load_memmap(target)
+        td = TensorDict.load_memmap(path)
     if not isinstance(td, TensorDict) and hasattr(td, "to_tensordict"):
         td = td.to_tensordict()
     td = td.reshape(-1)

@@ -279,3 +279,27 @@ def test_make_dataset_reads_a_recipe_checkpoint(tmp_path):
         assert k == k2 and torch.equal(v, v2)
     with pytest.raises(ValueError, match="do not fit"):
         make_dataset.load_policy(tmp_path / "run", env_id="HalfCheetah-v5")
+
+
+def test_load_buffer_rows_from_a_wrapped_replay_buffer_dump(tmp_path):
+    """A recipe checkpoint's replay_buffer/ (ReplayBuffer.dumps): filled length, oldest row first."""
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+
+    def rows(start, n):
+        i = torch.arange(start, start + n, dtype=torch.float32)[:, None]
+        return TensorDict({"observation": i, "action": i, "next": {
+            "observation": i + 1, "reward": i, "terminated": torch.zeros(n, 1, dtype=torch.bool),
+            "truncated": torch.zeros(n, 1, dtype=torch.bool), "done": torch.zeros(n, 1, dtype=torch.bool)}}, [n])
+
+    part = TensorDictReplayBuffer(storage=LazyTensorStorage(100), batch_size=4)
+    part.extend(rows(0, 30))
+    part.dumps(tmp_path / "part")
+    out = make_dataset.load_buffer_rows(tmp_path / "part")
+    assert out["rewards"].tolist() == list(range(30)) and out["timeouts"][-1]
+    wrapped = TensorDictReplayBuffer(storage=LazyTensorStorage(20), batch_size=4)
+    wrapped.extend(rows(0, 30))
+    wrapped.dumps(tmp_path / "wrapped")
+    out = make_dataset.load_buffer_rows(tmp_path / "wrapped")
+    assert out["rewards"].tolist() == list(range(10, 30))
+    np.testing.assert_array_equal(out["next_observations"][:, 0], np.arange(11, 31))
