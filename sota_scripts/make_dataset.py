@@ -132,33 +132,58 @@ def load_policy(path: str | Path, env_id: str | None = None):
     return actor, {"env_id": env_id, "model": model, **info}
 
 
-def collect_episodes(env_id: str, steps: int, seed: int, act_fn) -> list[dict]:
-    """Roll out ``act_fn(obs np.ndarray) -> action`` in a Gymnasium env for ``steps`` steps.
+def collect_episodes(env_id: str, steps: int, seed: int, act_fn, num_envs: int = 1) -> list[dict]:
+    """Roll out ``act_fn(obs [K, obs_dim]) -> actions [K, act_dim]`` in ``num_envs`` Gymnasium envs
+    (env ``i`` reset with ``seed + i``) for ``steps`` steps in total.
 
-    Episodes end on termination or the env's time limit; the last, cut episode is marked truncated.
+    The policy is called once per step on the batch of all envs (much cheaper per step than one
+    call per env). Episodes end on termination or the env's time limit and are returned whole, in
+    the order they finished; the episodes still running when ``steps`` is reached come last,
+    their final step marked truncated and ``"cut": True``.
     """
     import gymnasium as gym
 
-    env = gym.make(env_id)
+    num_envs = max(1, min(int(num_envs), int(steps)))
+    envs = [gym.make(env_id) for _ in range(num_envs)]
+
+    def new_episode(first_obs):
+        return {"observations": [first_obs], "actions": [], "rewards": [], "terminations": [], "truncations": []}
+
+    def close(ep, cut):
+        out = {k: np.asarray(v) for k, v in ep.items()}
+        out["cut"] = cut
+        return out
+
+    obs = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
+    for i, env in enumerate(envs):
+        env.action_space.seed(seed + i)
+    current = [new_episode(o) for o in obs]
     episodes: list[dict] = []
-    obs, _ = env.reset(seed=seed)
-    env.action_space.seed(seed)
-    cur = {"observations": [obs], "actions": [], "rewards": [], "terminations": [], "truncations": []}
-    for t in range(steps):
-        action = np.asarray(act_fn(obs), dtype=np.float32)
-        obs, reward, terminated, truncated, _ = env.step(action)
-        last = t == steps - 1
-        cur["observations"].append(obs)
-        cur["actions"].append(action)
-        cur["rewards"].append(float(reward))
-        cur["terminations"].append(bool(terminated))
-        cur["truncations"].append(bool(truncated or (last and not terminated)))
-        if terminated or truncated or last:
-            episodes.append({k: np.asarray(v) for k, v in cur.items()})
-            if not last:
-                obs, _ = env.reset()
-                cur = {"observations": [obs], "actions": [], "rewards": [], "terminations": [], "truncations": []}
-    env.close()
+    taken = 0
+    while taken < steps:
+        active = list(range(min(num_envs, steps - taken)))
+        actions = np.asarray(act_fn(np.stack([obs[i] for i in active])), dtype=np.float32)
+        for j, i in enumerate(active):
+            next_obs, reward, terminated, truncated, _ = envs[i].step(actions[j])
+            ep = current[i]
+            ep["observations"].append(next_obs)
+            ep["actions"].append(actions[j])
+            ep["rewards"].append(float(reward))
+            ep["terminations"].append(bool(terminated))
+            ep["truncations"].append(bool(truncated))
+            taken += 1
+            if terminated or truncated:
+                episodes.append(close(ep, cut=False))
+                obs[i] = envs[i].reset()[0]
+                current[i] = new_episode(obs[i])
+            else:
+                obs[i] = next_obs
+    for ep in current:
+        if ep["actions"]:
+            ep["truncations"][-1] = True
+            episodes.append(close(ep, cut=True))
+    for env in envs:
+        env.close()
     return episodes
 
 
@@ -194,12 +219,10 @@ def rows_to_episodes(rows: dict[str, np.ndarray]) -> list[dict]:
 
 
 def complete_returns(episodes: list[dict]) -> list[float]:
-    """Returns of the episodes that ended by termination or the time limit (not the final cut)."""
-    out = [float(np.sum(e["rewards"])) for e in episodes[:-1]]
-    last = episodes[-1]
-    if last["terminations"][-1]:
-        out.append(float(np.sum(last["rewards"])))
-    return out or [float(np.sum(last["rewards"]))]
+    """Returns of the episodes that ended by termination or the time limit (not those cut at the
+    end of the collection; if every episode was cut, of those)."""
+    out = [float(np.sum(e["rewards"])) for e in episodes if not e.get("cut", False)]
+    return out or [float(np.sum(e["rewards"])) for e in episodes]
 
 
 def write_outputs(args, kind: str, env_id: str, rows: dict, episodes: list[dict], extra: dict) -> None:
@@ -237,7 +260,8 @@ def cmd_random(args) -> None:
 
     space = gym.make(args.env).action_space
     space.seed(args.seed)
-    episodes = collect_episodes(args.env, args.steps, args.seed, lambda obs: space.sample())
+    episodes = collect_episodes(args.env, args.steps, args.seed,
+                                lambda obs: np.stack([space.sample() for _ in obs]), args.num_envs)
     write_outputs(args, "random", args.env, episodes_to_rows(episodes), episodes, {"policy": "uniform random"})
 
 
@@ -249,12 +273,12 @@ def cmd_medium(args) -> None:
 
     @torch.no_grad()
     def act(obs):
-        td = TensorDict({"observation": torch.as_tensor(obs, dtype=torch.float32)}, [])
+        td = TensorDict({"observation": torch.as_tensor(obs, dtype=torch.float32)}, [obs.shape[0]])
         with set_exploration_type(explore):
             return actor(td)["action"].numpy()
 
     torch.manual_seed(args.seed)
-    episodes = collect_episodes(env_id, args.steps, args.seed, act)
+    episodes = collect_episodes(env_id, args.steps, args.seed, act, args.num_envs)
     write_outputs(args, "medium", env_id, episodes_to_rows(episodes), episodes,
                   {"policy": str(args.policy), "policy_eval_return": info.get("eval_return"),
                    "policy_frames": info.get("frames"),
@@ -409,6 +433,8 @@ def main(argv=None) -> None:
         p.add_argument("--ref-max-score", type=float, default=None, help="reference expert return (default: D4RL's)")
         p.add_argument("--minari-id", default=None, help="also write a local Minari dataset with this id")
         p.add_argument("--minari-root", default=None, help="Minari store (default $MINARI_DATASETS_PATH)")
+        p.add_argument("--num-envs", type=int, default=10,
+                       help="envs stepped side by side, one batched policy call per step (random, medium)")
 
     p = sub.add_parser("random", help="uniform random actions")
     common(p)

@@ -50,7 +50,8 @@ TINY = [
 def cheetah_file(tmp_path_factory):
     """A small HalfCheetah-v5 file written the way make_dataset.py writes them (random policy)."""
     path = tmp_path_factory.mktemp("data") / "hc-random.hdf5"
-    make_dataset.main(["random", "--env", "HalfCheetah-v5", "--steps", "1200", "--out", str(path), "--seed", "1"])
+    make_dataset.main(["random", "--env", "HalfCheetah-v5", "--steps", "1200", "--out", str(path), "--seed", "1",
+                       "--num-envs", "1"])
     return path
 
 
@@ -212,7 +213,7 @@ def test_make_dataset_medium_from_policy_snapshot_with_minari(tmp_path):
     torch.save({"format": make_dataset.POLICY_FORMAT, "env_id": "InvertedPendulum-v5", "model": model,
                 "actor": actor.state_dict(), "eval_return": 12.0, "frames": 100}, snap)
     out = tmp_path / "ip-medium.hdf5"
-    make_dataset.main(["medium", "--policy", str(snap), "--steps", "300", "--out", str(out),
+    make_dataset.main(["medium", "--policy", str(snap), "--steps", "300", "--out", str(out), "--num-envs", "4",
                        "--ref-min-score", "0", "--ref-max-score", "1000",
                        "--minari-id", "local/ip/medium-v0", "--minari-root", str(tmp_path / "minari")])
     ds = read_d4rl_hdf5(out, terminate_on_end=True)
@@ -303,3 +304,21 @@ def test_load_buffer_rows_from_a_wrapped_replay_buffer_dump(tmp_path):
     out = make_dataset.load_buffer_rows(tmp_path / "wrapped")
     assert out["rewards"].tolist() == list(range(10, 30))
     np.testing.assert_array_equal(out["next_observations"][:, 0], np.arange(11, 31))
+
+
+def test_collect_episodes_with_several_envs_returns_whole_episodes():
+    def act(obs):  # a deterministic policy: the batch must not change what one env does
+        return np.clip(obs[:, :1] * 2.0, -3, 3)
+
+    one = make_dataset.collect_episodes("InvertedPendulum-v5", 150, seed=5, act_fn=act, num_envs=1)
+    three = make_dataset.collect_episodes("InvertedPendulum-v5", 150, seed=5, act_fn=act, num_envs=3)
+    assert sum(len(e["rewards"]) for e in three) == 150
+    for e in three:
+        assert len(e["observations"]) == len(e["actions"]) + 1
+        assert e["terminations"][-1] or e["truncations"][-1]
+        assert not (e["terminations"][:-1].any() or e["truncations"][:-1].any())
+    assert sum(e["cut"] for e in three) <= 3 and not any(e["cut"] for e in three[:-3])
+    # env 0 of the three is seeded like the single env: its first episode is the same
+    first_env0 = next(e for e in three if np.allclose(e["observations"][0], one[0]["observations"][0]))
+    if not one[0]["cut"] and not first_env0["cut"]:
+        np.testing.assert_array_equal(first_env0["actions"], one[0]["actions"])
