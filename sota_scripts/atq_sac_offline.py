@@ -9,8 +9,9 @@ One run, top to bottom: dataset -> TensorDictReplayBuffer -> SAC-N actor and N c
 ATQSACLoss (estimator=sac is exactly TorchRL's SACLoss with N critics, min over the ensemble) ->
 gradient steps; every ``eval.interval_updates`` deterministic rollouts in the matching Gymnasium
 env give the return, its D4RL-normalized score and (``scheduler.feed=eval``) the base level of
-eq. 11. Checkpoints every ``checkpoint.interval_updates``, at the end and on SIGTERM / Ctrl-C; a
-resumed run ends at exactly ``optim.num_updates`` with the same counters and evaluation history.
+eq. 11. Checkpoints every ``checkpoint.interval_updates``, at the end and on SIGTERM / Ctrl-C
+(exit status 75); a resumed run ends at exactly ``optim.num_updates`` with the same counters,
+evaluation history and networks as an uninterrupted one.
 Writes ``<run dir>/logs`` (TorchRL logger), ``evaluations.jsonl`` and ``summary.json``.
 """
 from __future__ import annotations
@@ -31,8 +32,13 @@ if str(ROOT) not in sys.path:
 from torchrl.objectives import SoftUpdate  # noqa: E402
 
 from torchrl_atq import BaseLevelScheduler  # noqa: E402
-from torchrl_atq.recipes.checkpoint import Checkpointer, GracefulInterrupt, find_checkpoint  # noqa: E402
-from torchrl_atq.recipes.config import ADAPTIVE, resolve_device  # noqa: E402
+from torchrl_atq.recipes.checkpoint import (  # noqa: E402
+    CheckpointError,
+    Checkpointer,
+    GracefulInterrupt,
+    find_checkpoint,
+)
+from torchrl_atq.recipes.config import ADAPTIVE, resolve_device, resume_metadata  # noqa: E402
 from torchrl_atq.recipes.datasets import make_replay_buffer, normalized_score  # noqa: E402
 from torchrl_atq.recipes.envs import env_specs, make_env  # noqa: E402
 from torchrl_atq.recipes.evaluation import evaluate  # noqa: E402
@@ -96,11 +102,13 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     history = _History()
 
     # ---- checkpoints, logger; resume
-    checkpointer = Checkpointer(run_dir / "checkpoints", keep=cfg.checkpoint.keep, metadata={
-        "recipe": "offline", "env": cfg.env.name, "dataset": dataset.name, "transitions": len(dataset),
-        "fraction": float(cfg.dataset.fraction), "estimator": est.kind, "max_level": int(est.max_level),
-        "num_qvalue_nets": int(cfg.network.num_qvalue_nets), "num_cells": int(cfg.network.num_cells),
-        "depth": int(cfg.network.depth), "num_updates": int(cfg.optim.num_updates)})
+    # a resumed run must share every setting except those of RESUMABLE_CHANGES, optim.num_updates
+    # (a run may be extended) and where the dataset lives; the data itself is fingerprinted
+    metadata = resume_metadata(cfg, specs, recipe="offline")
+    for key in ("optim.num_updates", "dataset.path", "dataset.root", "dataset.download"):
+        metadata.pop(key, None)
+    metadata.update({"dataset.transitions": len(dataset), "dataset.fingerprint": dataset_fingerprint(dataset)})
+    checkpointer = Checkpointer(run_dir / "checkpoints", keep=cfg.checkpoint.keep, metadata=metadata)
     objects = {"loss": loss, "history": history, **optimizers}
     if scheduler is not None:
         objects["scheduler"] = scheduler
@@ -108,6 +116,10 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     if cfg.resume:
         counters = checkpointer.load(find_checkpoint(cfg.resume), objects)
         updates = int(counters["updates"])
+        if updates >= cfg.optim.num_updates:
+            raise CheckpointError(
+                f"The checkpoint {cfg.resume!r} is at update {updates}, already >= optim.num_updates="
+                f"{cfg.optim.num_updates}: the run is finished (raise optim.num_updates to extend it).")
         truncate_csv_logs(run_dir / "logs", updates)
         _rewrite_evaluations(run_dir, history.evaluations)
         print(f"Resumed {cfg.resume} at update {updates}", flush=True)
@@ -116,6 +128,8 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     print(dataset.summary(), f"| scores normalized by {ref_origin}: [{ref_min:g}, {ref_max:g}]", flush=True)
 
     def do_eval(num_episodes: int) -> dict:
+        # seeded by the update count: the same rollouts whether or not the run was resumed
+        eval_env.set_seed(cfg.seed + 10_000 + updates)
         out = evaluate(eval_env, actor, num_episodes=num_episodes, max_steps=cfg.eval.max_steps)
         row = {"updates": updates, "return": out["return"], "return_std": out["return_std"],
                "normalized_score": float(normalized_score(out["return"], ref_min, ref_max)),
@@ -220,7 +234,18 @@ def _rewrite_evaluations(run_dir: Path, evaluations: list[dict]) -> None:
             f.write(json.dumps(row) + "\n")
 
 
+def dataset_fingerprint(dataset) -> str:
+    """A short hash of the transitions' rewards, done flags and episode ids (resume check)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for key in (("next", "reward"), ("next", "terminated"), "episode"):
+        h.update(dataset.data[key].contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
 t_start = time.time()
+EXIT_INTERRUPTED = 75  # as atq_sac_online.py: stopped early with a checkpoint, resumable
 
 
 @hydra.main(config_path="../conf", config_name="offline", version_base="1.3")
@@ -231,7 +256,10 @@ def main(cfg: DictConfig) -> dict:
     if cfg.resume:
         run_dir = _run_dir_of(Path(cfg.resume))
     run_dir.mkdir(parents=True, exist_ok=True)
-    return run(cfg, run_dir)
+    summary = run(cfg, run_dir)
+    if "interrupted" in summary:
+        sys.exit(EXIT_INTERRUPTED)
+    return summary
 
 
 def _run_dir_of(path: Path) -> Path:

@@ -17,6 +17,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from torchrl_atq.recipes.checkpoint import CheckpointError
 from torchrl_atq.recipes.config import ConfigError
 from torchrl_atq.recipes.datasets import DatasetError, load_minari, read_d4rl_hdf5
 from torchrl_atq.recipes.logging import read_scalars
@@ -177,6 +178,8 @@ def test_killed_run_resumes_to_the_same_end(tmp_path, cheetah_file):
     assert summary["updates"] == updates
     evals = [json.loads(line) for line in (run_dir / "evaluations.jsonl").read_text().splitlines()]
     assert [e["updates"] for e in evals] == list(range(50, updates + 1, 50))
+    ref_evals = [json.loads(line) for line in (ref_dir / "evaluations.jsonl").read_text().splitlines()]
+    assert evals == ref_evals  # evaluations are seeded by the update count: identical rollouts
     steps = [s for s, _ in read_scalars(run_dir / "logs")["train_loss_qvalue"]]
     assert steps == list(range(5, updates + 1, 5))
     a = torch.load(run_dir / "checkpoints" / f"step_{updates:012d}" / "state.pt", weights_only=True)
@@ -186,6 +189,17 @@ def test_killed_run_resumes_to_the_same_end(tmp_path, cheetah_file):
     for key in a["loss"]:
         if isinstance(a["loss"][key], torch.Tensor):
             assert torch.equal(a["loss"][key], b["loss"][key]), key
+    # resuming a finished run, or with other settings, is refused with the reason
+    overrides = _script_cmd(ref_dir, cheetah_file, updates)[2:-1] + [f"resume={ref_dir}"]
+    with pytest.raises(CheckpointError, match="already >= optim.num_updates=150: the run is finished"):
+        offline.run(_cfg(*overrides), ref_dir)
+    with pytest.raises(CheckpointError, match="does not match this run: network.num_cells: checkpoint 32, this run 64"):
+        offline.run(_cfg(*overrides, "network.num_cells=64", "optim.num_updates=300"), ref_dir)
+    other = tmp_path / "other.hdf5"
+    make_dataset.main(["random", "--env", "HalfCheetah-v5", "--steps", "1200", "--out", str(other), "--seed", "2",
+                       "--num-envs", "1"])
+    with pytest.raises(CheckpointError, match="dataset.fingerprint"):
+        offline.run(_cfg(*overrides, f"dataset.path={other}", "optim.num_updates=300"), ref_dir)
 
 
 # ------------------------------------------------------------------ make_dataset.py
@@ -322,3 +336,25 @@ def test_collect_episodes_with_several_envs_returns_whole_episodes():
     first_env0 = next(e for e in three if np.allclose(e["observations"][0], one[0]["observations"][0]))
     if not one[0]["cut"] and not first_env0["cut"]:
         np.testing.assert_array_equal(first_env0["actions"], one[0]["actions"])
+
+
+def test_sigterm_saves_a_checkpoint_and_the_run_resumes(tmp_path, cheetah_file, monkeypatch):
+    real_evaluate = offline.evaluate
+    calls = []
+
+    def evaluate_then_sigterm(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            os.kill(os.getpid(), signal.SIGTERM)  # as a cluster scheduler would, mid-run
+        return real_evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(offline, "evaluate", evaluate_then_sigterm)
+    overrides = ["dataset=local_halfcheetah_medium", *TINY, f"dataset.path={cheetah_file}", "optim.num_updates=40",
+                 "eval.interval_updates=10"]
+    out = offline.run(_cfg(*overrides), tmp_path)
+    assert out == {"interrupted": "SIGTERM", "updates": 10}
+    assert (tmp_path / "checkpoints" / "step_000000000010" / "manifest.json").is_file()
+    summary = offline.run(_cfg(*overrides, f"resume={tmp_path}"), tmp_path)
+    assert summary["updates"] == 40
+    evals = [json.loads(line) for line in (tmp_path / "evaluations.jsonl").read_text().splitlines()]
+    assert [e["updates"] for e in evals] == [10, 20, 30, 40]
