@@ -65,6 +65,7 @@ class _History:
 def run(cfg: DictConfig, run_dir: Path) -> dict:
     check_offline_config(cfg)
     device = resolve_device(cfg.device)
+    run_dir.mkdir(parents=True, exist_ok=True)
     if not (run_dir / "config.yaml").exists():  # read by sota_scripts/plot.py
         (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
     if cfg.num_threads is not None and device.type == "cpu":

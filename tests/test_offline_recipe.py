@@ -358,3 +358,31 @@ def test_sigterm_saves_a_checkpoint_and_the_run_resumes(tmp_path, cheetah_file, 
     assert summary["updates"] == 40
     evals = [json.loads(line) for line in (tmp_path / "evaluations.jsonl").read_text().splitlines()]
     assert [e["updates"] for e in evals] == [10, 20, 30, 40]
+
+
+def test_minari_source_run_with_base_level_fed_by_the_dataset(tmp_path):
+    """dataset.source=minari end to end, and scheduler.feed=dataset (eq. 11 on the data's mean return)."""
+    pytest.importorskip("minari")
+    from torchrl_atq import base_level_for_return
+    from torchrl_atq.recipes.datasets import write_minari
+
+    rng = np.random.default_rng(0)
+    episodes = []
+    for t in (40, 60):
+        episodes.append({"observations": rng.normal(size=(t + 1, OBS)), "actions": rng.uniform(-1, 1, (t, ACT)),
+                         "rewards": rng.normal(50.0, 1.0, size=t), "terminations": np.zeros(t, bool),
+                         "truncations": np.r_[np.zeros(t - 1, bool), [True]]})
+    write_minari("local/halfcheetah/tiny-v0", episodes, env_id="HalfCheetah-v5", ref_min_score=0.0,
+                 ref_max_score=5000.0, root=tmp_path / "store")
+    cfg = _cfg("dataset=minari_halfcheetah_medium", *TINY, "dataset.dataset_id=local/halfcheetah/tiny-v0",
+               f"dataset.root={tmp_path / 'store'}", "scheduler.feed=dataset", "eval.interval_updates=0",
+               "optim.num_updates=10", "dataset.max_level=6", "dataset.beta=0.0003")
+    summary = offline.run(cfg, tmp_path / "run")
+    assert summary["source"] == "minari" and summary["transitions"] == 100 and summary["episodes"] == 2
+    assert summary["ref_origin"] == "metadata" and summary["ref_max_score"] == 5000.0
+    mean_return = float(np.mean([e["rewards"].sum() for e in episodes]))
+    b = base_level_for_return(mean_return, 6, 0.0003)
+    assert 0 < b < 5
+    evals = [json.loads(line) for line in (tmp_path / "run" / "evaluations.jsonl").read_text().splitlines()]
+    assert [e["base_level"] for e in evals] == [b]  # the final evaluation does not move it
+    assert dict(read_scalars(tmp_path / "run" / "logs")["train_base_level"])[10] == b
