@@ -6,6 +6,8 @@ Every directory given is searched (recursively) for runs: folders holding ``conf
 ``logs/scalars/*.csv`` as written by ``atq_sac_online.py`` (and the offline recipe). Runs are
 grouped by (env, estimator[, label]) and seeds are aggregated. Writes:
 
+``--max-frames N`` drops what was logged after N frames (to compare runs of different lengths).
+
 * ``returns.png``: ``--metric`` (default ``eval/return``) vs frames, one panel per env, mean over
   seeds with a min-max band (the paper's Fig. 2 style);
 * ``points.png``: points evaluated per actor update vs frames (Fig. 4d / Fig. 6 style);
@@ -210,11 +212,16 @@ def main(argv=None) -> int:
     parser.add_argument("--solved", type=float, default=None, help="report frames/time to first reach this return")
     parser.add_argument("--label-key", default=None, help="extra config key to split methods by (e.g. estimator.base_level)")
     parser.add_argument("--title", default="", help="suffix of the panel titles")
+    parser.add_argument("--max-frames", type=int, default=None,
+                        help="ignore what was logged after this many frames (compare runs of different lengths)")
     args = parser.parse_args(argv)
     if args.solved is not None and not math.isfinite(args.solved):
         parser.error(f"--solved must be a finite number, got {args.solved}.")
 
     runs = [load_run(r, args.label_key) for r in find_runs(args.runs)]
+    if args.max_frames is not None:
+        for r in runs:
+            r["scalars"] = {k: [(f, v) for f, v in rows if f <= args.max_frames] for k, rows in r["scalars"].items()}
     groups = defaultdict(list)
     for r in runs:
         groups[(r["env"], r["method"])].append(r)

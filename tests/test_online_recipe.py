@@ -420,6 +420,12 @@ def test_plot_on_produced_logs(estimator_runs, tmp_path):
     assert "| Hopper-v5 | sac | 1 |" in table and "| 1.00 |" in table
     # frames-to-threshold: every run reached -1e9 at its first evaluation (100 frames)
     assert table.count("| 100 |") == len(ESTIMATORS)
+    # --max-frames cuts every run at the same length: the final return becomes the 100-frame one
+    assert plot.main([str(root), "--out", str(tmp_path / "cut"), "--max-frames", "100"]) == 0
+    first_eval = {k: read_scalars(Path(r["run_dir"]) / "logs")["eval_return"][0][1] for k, r in runs.items()}
+    cut = (tmp_path / "cut" / "summary.md").read_text()
+    for kind, value in first_eval.items():
+        assert f"| Hopper-v5 | {kind} | 1 | {value:.1f} [{value:.1f}, {value:.1f}] |" in cut
     with pytest.raises(SystemExit, match="no run directories"):
         plot.main([str(tmp_path / "fig"), "--out", str(tmp_path / "o2")])
     with pytest.raises(SystemExit, match="logged metrics"):
