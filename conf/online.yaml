@@ -47,9 +47,10 @@ network:
   scale_lb: 1.0e-4
 
 loss:
-  # how SACLoss calls the critic ensemble: vmap, or a plain loop (true). auto: the loop for <= 4
-  # critics on CPU (measured 1.8x faster for a 16-point actor term with 2 critics), vmap otherwise.
-  deactivate_vmap: auto
+  # how ATQ's actor term calls the critics on the [points, batch] rows: auto (ATQSACLoss's rule: one
+  # call per critic on the CPU or for <= 4 critics, vmap otherwise), vmap or loop. Same values.
+  actor_critic_call: auto
+  deactivate_vmap: false         # SACLoss's switch: loop instead of vmap everywhere in the loss
 
 eval:
   interval_frames: 10_000        # 0: no evaluation during training (one at the end)

@@ -98,8 +98,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         alpha_init=cfg.optim.alpha_init,
         gamma=cfg.optim.gamma,
         seed=cfg.seed,
-        deactivate_vmap=(device.type == "cpu" and cfg.network.num_qvalue_nets <= 4)
-        if cfg.loss.deactivate_vmap == "auto" else cfg.loss.deactivate_vmap,
+        deactivate_vmap=cfg.loss.deactivate_vmap,
+        actor_critic_call=cfg.loss.actor_critic_call,
         device=device,
     )
     target_updater = SoftUpdate(loss, eps=cfg.optim.target_update_polyak)

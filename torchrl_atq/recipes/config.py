@@ -265,7 +265,8 @@ def check_online_config(cfg) -> None:
     c.choice("network.activation", net.activation, ACTIVATIONS)
     c.integer("network.num_qvalue_nets", net.num_qvalue_nets, 1)
 
-    c.choice("loss.deactivate_vmap", cfg.loss.deactivate_vmap, ("auto", True, False))
+    c.choice("loss.actor_critic_call", cfg.loss.actor_critic_call, ("auto", "vmap", "loop"))
+    c.choice("loss.deactivate_vmap", cfg.loss.deactivate_vmap, (True, False))
     c.integer("eval.interval_frames", cfg.eval.interval_frames, 0)
     c.integer("eval.episodes", cfg.eval.episodes, 1)
     c.integer("checkpoint.interval_frames", cfg.checkpoint.interval_frames, 0)
@@ -300,6 +301,7 @@ RESUMABLE_CHANGES = (
     "checkpoint",
     "logger",
     "compile",
+    "loss",  # how the critics are called (vmap or loop): same values
     "replay_buffer.scratch_dir",
 )
 

@@ -106,13 +106,15 @@ def make_atq_loss(
     gamma: float = 0.99,
     seed: int | None = None,
     deactivate_vmap: bool = False,
+    actor_critic_call: str = "auto",
     device: torch.device | str = "cpu",
 ) -> ATQSACLoss:
     """An :class:`~torchrl_atq.loss.ATQSACLoss` (``estimator="sac"`` is exactly TorchRL's SACLoss)
     with a sampler whose random stream is seeded by ``seed`` (so it is checkpointed with the loss).
 
     The TD(0) value estimator is set with ``gamma``; ``target_entropy`` is SACLoss's ``"auto"``
-    (minus the action dimension).
+    (minus the action dimension). ``deactivate_vmap`` and ``actor_critic_call`` choose how the
+    critics are called (see :class:`~torchrl_atq.loss.ATQSACLoss`); they do not change the values.
     """
     generator = None
     if seed is not None:
@@ -135,6 +137,7 @@ def make_atq_loss(
         delay_qvalue=True,
         alpha_init=alpha_init,
         deactivate_vmap=deactivate_vmap,
+        actor_critic_call=actor_critic_call,
     )
     loss.make_value_estimator(gamma=gamma)
     return loss
