@@ -91,6 +91,8 @@ def plot_metric(groups, metric: str, out: Path, ylabel: str, title: str) -> bool
 
     key = scalar_file_name(metric)
     envs = sorted({env for env, _ in groups})
+    if not envs:  # e.g. only SAC runs: no points-per-update figure
+        return False
     fig, axes = plt.subplots(1, len(envs), figsize=(5.2 * len(envs), 3.8), squeeze=False)
     drew = False
     for ax, env in zip(axes[0], envs):

@@ -426,6 +426,9 @@ def test_plot_on_produced_logs(estimator_runs, tmp_path):
     cut = (tmp_path / "cut" / "summary.md").read_text()
     for kind, value in first_eval.items():
         assert f"| Hopper-v5 | {kind} | 1 | {value:.1f} [{value:.1f}, {value:.1f}] |" in cut
+    # SAC runs alone: the returns figure, no points figure
+    assert plot.main([runs["sac"]["run_dir"], "--out", str(tmp_path / "sac_only")]) == 0
+    assert (tmp_path / "sac_only" / "returns.png").exists() and not (tmp_path / "sac_only" / "points.png").exists()
     with pytest.raises(SystemExit, match="no run directories"):
         plot.main([str(tmp_path / "fig"), "--out", str(tmp_path / "o2")])
     with pytest.raises(SystemExit, match="logged metrics"):
