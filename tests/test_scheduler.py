@@ -78,6 +78,8 @@ def test_loss_as_target_and_state_roundtrip(actor, qvalue):
     assert other.base_level == 2 and other.sampler.base_level == 2 and other.last_return == 1000.0
     with pytest.raises(ValueError, match="max_level"):
         BaseLevelScheduler(beta=0.001, max_level=5).load_state_dict(sched.state_dict())
+    with pytest.raises(ValueError, match="beta"):
+        BaseLevelScheduler(beta=0.002, max_level=6).load_state_dict(sched.state_dict())
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])

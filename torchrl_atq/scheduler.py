@@ -66,7 +66,8 @@ class BaseLevelScheduler(TrainerHookBase):
     Attributes:
         base_level (int): the current ``b``.
         last_return (float | None): the latest return seen.
-        num_returns (int): how many returns were observed.
+        num_returns (int): how many times a return was taken: one per :meth:`observe` call, and
+            one per batch that finished at least one episode (not one per episode).
 
     Examples:
         >>> import torch
@@ -218,11 +219,12 @@ class BaseLevelScheduler(TrainerHookBase):
         }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        if state_dict.get("max_level", self.max_level) != self.max_level:
-            raise ValueError(
-                f"Checkpointed scheduler has max_level={state_dict['max_level']}, this one "
-                f"{self.max_level}."
-            )
+        for key in ("max_level", "beta"):
+            if state_dict.get(key, getattr(self, key)) != getattr(self, key):
+                raise ValueError(
+                    f"Checkpointed scheduler has {key}={state_dict[key]}, this one {getattr(self, key)}: "
+                    "build the scheduler with the checkpoint's settings."
+                )
         self.last_return = state_dict.get("last_return")
         self.num_returns = int(state_dict.get("num_returns", 0))
         self._set(int(state_dict["base_level"]))
