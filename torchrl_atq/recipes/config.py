@@ -170,7 +170,7 @@ def check_estimator_config(est, checker: Checker | None = None, prefix: str = "e
         c.raise_if_any()
 
 
-def _check_env_name(c: Checker, key: str, name: Any) -> None:
+def check_env_name(c: Checker, key: str, name: Any) -> None:
     if not isinstance(name, str):
         c.fail(f"{key} must be a Gymnasium environment id (a string), got {name!r}.")
         return
@@ -184,6 +184,14 @@ def _check_env_name(c: Checker, key: str, name: Any) -> None:
             f"{str(err).splitlines()[0] if str(err) else ''}). The env config group covers: "
             f"{', '.join(MUJOCO_V5_ENVS)}; any registered Gymnasium id is accepted."
         )
+
+
+def check_network_config(net, c: Checker) -> None:
+    """The ``network`` group shared by the online and offline recipes."""
+    c.integer("network.num_cells", net.num_cells, 1)
+    c.integer("network.depth", net.depth, 1)
+    c.choice("network.activation", net.activation, ACTIVATIONS)
+    c.integer("network.num_qvalue_nets", net.num_qvalue_nets, 1)
 
 
 def resolve_device(device: Any):
@@ -221,7 +229,7 @@ def check_online_config(cfg) -> None:
     c.integer("seed", cfg.seed, 0)
     if cfg.num_threads is not None:
         c.integer("num_threads", cfg.num_threads, 1)
-    _check_env_name(c, "env.name", cfg.env.name)
+    check_env_name(c, "env.name", cfg.env.name)
     c.number("env.beta", cfg.env.beta, low=0.0)
     c.integer("env.max_level", cfg.env.max_level, 1, MAX_LEVEL_LIMIT)
     if cfg.env.solved_return is not None:
@@ -259,11 +267,7 @@ def check_online_config(cfg) -> None:
     if opt.max_grad_norm is not None:
         c.number("optim.max_grad_norm", opt.max_grad_norm, low=0.0, low_open=True)
 
-    net = cfg.network
-    c.integer("network.num_cells", net.num_cells, 1)
-    c.integer("network.depth", net.depth, 1)
-    c.choice("network.activation", net.activation, ACTIVATIONS)
-    c.integer("network.num_qvalue_nets", net.num_qvalue_nets, 1)
+    check_network_config(cfg.network, c)
 
     c.choice("loss.actor_critic_call", cfg.loss.actor_critic_call, ("auto", "vmap", "loop"))
     c.choice("loss.deactivate_vmap", cfg.loss.deactivate_vmap, (True, False))

@@ -16,13 +16,13 @@ from typing import Any
 
 from torchrl_atq.estimators import MAX_LEVEL_LIMIT
 from torchrl_atq.recipes.config import (
-    ACTIVATIONS,
     ADAPTIVE,
     LOGGER_BACKENDS,
     Checker,
     ConfigError,
-    _check_env_name,
+    check_env_name,
     check_estimator_config,
+    check_network_config,
     resolve_device,
 )
 from torchrl_atq.recipes.datasets import OfflineDataset, env_family, load_dataset, reference_scores
@@ -66,7 +66,7 @@ def check_offline_config(cfg) -> None:
     c.integer("seed", cfg.seed, 0)
     if cfg.num_threads is not None:
         c.integer("num_threads", cfg.num_threads, 1)
-    _check_env_name(c, "env.name", cfg.env.name)
+    check_env_name(c, "env.name", cfg.env.name)
     c.number("env.beta", cfg.env.beta, low=0.0)
     c.integer("env.max_level", cfg.env.max_level, 1, MAX_LEVEL_LIMIT)
     check_dataset_config(cfg.dataset, c)
@@ -84,11 +84,7 @@ def check_offline_config(cfg) -> None:
     if opt.max_grad_norm is not None:
         c.number("optim.max_grad_norm", opt.max_grad_norm, low=0.0, low_open=True)
 
-    net = cfg.network
-    c.integer("network.num_cells", net.num_cells, 1)
-    c.integer("network.depth", net.depth, 1)
-    c.choice("network.activation", net.activation, ACTIVATIONS)
-    c.integer("network.num_qvalue_nets", net.num_qvalue_nets, 1)
+    check_network_config(cfg.network, c)
 
     c.integer("eval.interval_updates", cfg.eval.interval_updates, 0)
     c.integer("eval.episodes", cfg.eval.episodes, 1)
