@@ -1,5 +1,5 @@
 # A halfcheetah "medium" file made on this machine by sota_scripts/make_dataset.py (see
-# docs/readme_offline.md); its metadata carries D4RL's reference returns. Paper settings otherwise.
+# README.md, "Train offline"); its metadata carries D4RL's reference returns. Paper settings otherwise.
 defaults:
   - halfcheetah_medium
   - _self_
