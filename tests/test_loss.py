@@ -1,12 +1,10 @@
 """ATQSACLoss: drop-in behaviour, exact SAC equality, gradient agreement, ensembles, keys, errors."""
 from __future__ import annotations
 
-import math
 import warnings
 
 import pytest
 import torch
-from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules import ProbabilisticActor

@@ -186,6 +186,16 @@ def check_env_name(c: Checker, key: str, name: Any) -> None:
         )
 
 
+def check_run_config(cfg, c: Checker) -> None:
+    """``seed``, ``num_threads`` and the ``env`` group, shared by the online and offline recipes."""
+    c.integer("seed", cfg.seed, 0)
+    if cfg.num_threads is not None:
+        c.integer("num_threads", cfg.num_threads, 1)
+    check_env_name(c, "env.name", cfg.env.name)
+    c.number("env.beta", cfg.env.beta, low=0.0)
+    c.integer("env.max_level", cfg.env.max_level, 1, MAX_LEVEL_LIMIT)
+
+
 def check_network_config(net, c: Checker) -> None:
     """The ``network`` group shared by the online and offline recipes."""
     c.integer("network.num_cells", net.num_cells, 1)
@@ -226,12 +236,7 @@ def check_online_config(cfg) -> None:
     """Check every value of the online recipe's config (``conf/online.yaml``); raise one
     :class:`ConfigError` listing all problems."""
     c = Checker()
-    c.integer("seed", cfg.seed, 0)
-    if cfg.num_threads is not None:
-        c.integer("num_threads", cfg.num_threads, 1)
-    check_env_name(c, "env.name", cfg.env.name)
-    c.number("env.beta", cfg.env.beta, low=0.0)
-    c.integer("env.max_level", cfg.env.max_level, 1, MAX_LEVEL_LIMIT)
+    check_run_config(cfg, c)
     if cfg.env.solved_return is not None:
         c.number("env.solved_return", cfg.env.solved_return)
     check_estimator_config(cfg.estimator, c)

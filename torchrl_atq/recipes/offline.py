@@ -12,17 +12,14 @@ Examples:
 """
 from __future__ import annotations
 
-from typing import Any
-
-from torchrl_atq.estimators import MAX_LEVEL_LIMIT
 from torchrl_atq.recipes.config import (
     ADAPTIVE,
     LOGGER_BACKENDS,
     Checker,
     ConfigError,
-    check_env_name,
     check_estimator_config,
     check_network_config,
+    check_run_config,
     resolve_device,
 )
 from torchrl_atq.recipes.datasets import OfflineDataset, env_family, load_dataset, reference_scores
@@ -63,12 +60,7 @@ def check_dataset_config(ds, c: Checker) -> None:
 def check_offline_config(cfg) -> None:
     """Check every value of ``conf/offline.yaml``; raise one :class:`ConfigError` listing all problems."""
     c = Checker()
-    c.integer("seed", cfg.seed, 0)
-    if cfg.num_threads is not None:
-        c.integer("num_threads", cfg.num_threads, 1)
-    check_env_name(c, "env.name", cfg.env.name)
-    c.number("env.beta", cfg.env.beta, low=0.0)
-    c.integer("env.max_level", cfg.env.max_level, 1, MAX_LEVEL_LIMIT)
+    check_run_config(cfg, c)
     check_dataset_config(cfg.dataset, c)
     check_estimator_config(cfg.estimator, c)
     c.choice("scheduler.feed", cfg.scheduler.feed, FEEDS)
