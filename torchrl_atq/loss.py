@@ -14,7 +14,10 @@ from torchrl.objectives.utils import _vmap_func
 from torchrl_atq.estimators import check_estimator
 from torchrl_atq.sampler import SobolNormalSampler
 
-__all__ = ["ATQSACLoss", "reparameterize_at"]
+__all__ = ["ACTOR_CRITIC_CALLS", "ATQSACLoss", "reparameterize_at"]
+
+#: accepted values of ``ATQSACLoss(actor_critic_call=...)``
+ACTOR_CRITIC_CALLS = ("auto", "vmap", "loop")
 
 
 def _normal_parts(dist: D.Distribution):
@@ -178,7 +181,7 @@ class ATQSACLoss(SACLoss):
         actor_critic_call: str = "auto",
         **kwargs,
     ) -> None:
-        if actor_critic_call not in ("auto", "vmap", "loop"):
+        if actor_critic_call not in ACTOR_CRITIC_CALLS:
             raise ValueError(
                 f"actor_critic_call must be 'auto', 'vmap' or 'loop', got {actor_critic_call!r}."
             )

@@ -52,6 +52,7 @@ from torchrl_atq._checks import as_int
 __all__ = [
     "SCRAMBLES",
     "SOBOL_DIGITS",
+    "check_scramble",
     "MAX_SOBOL_DIM",
     "MAX_SOBOL_POINTS",
     "scrambled_sobol",
@@ -76,6 +77,13 @@ def _direction_numbers_cpu(dim: int) -> torch.Tensor:
     state = torch.zeros(dim, SOBOL_DIGITS, dtype=torch.long)
     torch._sobol_engine_initialize_state_(state, dim)
     return state
+
+
+def check_scramble(scramble: str) -> str:
+    """Return ``scramble`` if it is one of :data:`SCRAMBLES`, else raise a ``ValueError`` listing them."""
+    if scramble not in SCRAMBLES:
+        raise ValueError(f"Unknown scramble {scramble!r}; accepted: {', '.join(map(repr, SCRAMBLES))}.")
+    return scramble
 
 
 def _parity(x: torch.Tensor) -> torch.Tensor:
@@ -199,8 +207,7 @@ def scrambled_sobol(
     """
     n = as_int(n, "n", 1, MAX_SOBOL_POINTS)
     dim = as_int(dim, "dim", 1, MAX_SOBOL_DIM)
-    if scramble not in SCRAMBLES:
-        raise ValueError(f"Unknown scramble {scramble!r}; accepted: {', '.join(map(repr, SCRAMBLES))}.")
+    check_scramble(scramble)
     if strict and n & (n - 1):
         raise ValueError(
             f"n={n} is not a power of two: only the first 2^m Sobol' points form a net. "

@@ -20,7 +20,7 @@ from torchrl_atq.estimators import (
     expected_sample_size,
     check_level_decay,
 )
-from torchrl_atq.qmc import SCRAMBLES, scrambled_sobol_normal
+from torchrl_atq.qmc import check_scramble, scrambled_sobol_normal
 
 __all__ = ["SobolNormalSampler"]
 
@@ -96,9 +96,7 @@ class SobolNormalSampler(TensorDictModuleBase):
         super().__init__()
         self.dim = None if dim is None else as_int(dim, "dim", 1)
         self.estimator = estimator
-        if scramble not in SCRAMBLES:
-            raise ValueError(f"Unknown scramble {scramble!r}; accepted: {', '.join(map(repr, SCRAMBLES))}.")
-        self.scramble = scramble
+        self.scramble = check_scramble(scramble)
         self.level_decay = check_level_decay(level_decay)
         max_level = as_int(max_level, "max_level (M)")
         check_levels(max_level, 0)

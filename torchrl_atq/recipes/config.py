@@ -24,6 +24,7 @@ from collections.abc import Iterable
 from typing import Any
 
 from torchrl_atq.estimators import ESTIMATORS, MAX_LEVEL_LIMIT, TWO_LEVEL_ESTIMATORS
+from torchrl_atq.loss import ACTOR_CRITIC_CALLS
 from torchrl_atq.qmc import SCRAMBLES
 
 __all__ = [
@@ -274,7 +275,7 @@ def check_online_config(cfg) -> None:
 
     check_network_config(cfg.network, c)
 
-    c.choice("loss.actor_critic_call", cfg.loss.actor_critic_call, ("auto", "vmap", "loop"))
+    c.choice("loss.actor_critic_call", cfg.loss.actor_critic_call, ACTOR_CRITIC_CALLS)
     c.choice("loss.deactivate_vmap", cfg.loss.deactivate_vmap, (True, False))
     c.integer("eval.interval_frames", cfg.eval.interval_frames, 0)
     c.integer("eval.episodes", cfg.eval.episodes, 1)
