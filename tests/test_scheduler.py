@@ -144,3 +144,77 @@ def test_trainer_hook_on_real_env(tmp_path):
     saved = torch.load(tmp_path / "trainer.pt", weights_only=False)
     assert saved["base_level_scheduler"]["base_level"] == expected
     assert saved["base_level_scheduler"]["num_returns"] == sched.num_returns
+
+
+# (M, beta, R_ref, R, b): b = min(M-1, floor((M-1) exp(-beta (R - R_ref)) + 1/2)), worked by hand
+RETURN_REFERENCE_TABLE = [
+    (4, 0.0007, -1600.0, -1700.0, 3),  # below the reference: capped at M-1
+    (4, 0.0007, -1600.0, -1500.0, 3),  # 3 e^-0.07 = 2.80 -> floor(3.30) = 3
+    (4, 0.0007, -1600.0, -1000.0, 2),  # 3 e^-0.42 = 1.97 -> 2
+    (4, 0.0007, -1600.0, -500.0, 1),  # 3 e^-0.77 = 1.39 -> 1
+    (4, 0.0007, -1600.0, -200.0, 1),  # 3 e^-0.98 = 1.13 -> 1
+    (4, 0.0007, -1600.0, 1000.0, 0),  # 3 e^-1.82 = 0.49 -> floor(0.99) = 0
+    (10, 0.00015, 1000.0, 6000.0, 4),  # a positive reference: as R = 5000 with R_ref = 0
+    (10, 0.00015, 1000.0, 1000.0, 9),
+]
+
+
+@pytest.mark.parametrize("M, beta, ref, R, b", RETURN_REFERENCE_TABLE)
+def test_return_reference_table(M, beta, ref, R, b):
+    assert base_level_for_return(R, M, beta, ref) == b
+    sched = BaseLevelScheduler(beta=beta, max_level=M, return_reference=ref)
+    assert sched.base_level_for(R) == b and sched.observe(R) == b and sched.base_level == b
+    # the paper's eq. 11 on the shifted return
+    assert base_level_for_return(R - ref, M, beta) == b
+    assert b == min(M - 1, math.floor((M - 1) * math.exp(-beta * (R - ref)) + 0.5))
+
+
+def test_return_reference_default_is_the_paper():
+    sched = BaseLevelScheduler(beta=0.00015, max_level=10)
+    assert sched.return_reference == 0.0
+    assert [sched.base_level_for(R) for _, _, R, _ in EQ11_TABLE[:6]] == [9, 8, 4, 2, 0, 9]
+    # negative returns keep b = M - 1 without a reference, whatever beta
+    assert {base_level_for_return(R, 4, 0.0007) for R in (-1500.0, -1000.0, -200.0, -1.0)} == {3}
+
+
+def test_return_reference_moves_b_on_a_rising_negative_return():
+    sampler = SobolNormalSampler(dim=1, max_level=4)
+    sched = BaseLevelScheduler(sampler, beta=0.0007, return_reference=-1600.0)
+    levels = [sched.observe(R) for R in range(-1500, -150, 50)]
+    assert levels[0] == 3 and levels[-1] == 1 and sampler.base_level == 1
+    assert all(a >= b for a, b in zip(levels, levels[1:]))  # non-increasing as the return rises
+    assert set(levels) == {1, 2, 3}
+
+
+@pytest.mark.parametrize("bad, err", [(float("nan"), ValueError), (float("inf"), ValueError),
+                                      (-float("inf"), ValueError), ("-1600", TypeError),
+                                      (None, TypeError), (True, TypeError), ([1.0], TypeError)])
+def test_return_reference_must_be_a_finite_number(bad, err):
+    with pytest.raises(err, match="return_reference must be a finite"):
+        BaseLevelScheduler(beta=0.001, max_level=4, return_reference=bad)
+
+
+def test_return_reference_accepts_ints_and_numpy():
+    np = pytest.importorskip("numpy")
+    assert BaseLevelScheduler(beta=0.001, max_level=4, return_reference=-1600).return_reference == -1600.0
+    ref = BaseLevelScheduler(beta=0.001, max_level=4, return_reference=np.float32(-2.5)).return_reference
+    assert ref == -2.5 and type(ref) is float
+
+
+def test_return_reference_checkpoint():
+    sched = BaseLevelScheduler(beta=0.0007, max_level=4, return_reference=-1600.0)
+    sched.observe(-500.0)
+    state = sched.state_dict()
+    assert state["return_reference"] == -1600.0
+    other = BaseLevelScheduler(beta=0.0007, max_level=4, return_reference=-1600.0)
+    other.load_state_dict(state)
+    assert other.base_level == 1 and other.last_return == -500.0 and other.num_returns == 1
+    for ref in (0.0, -1500.0):
+        with pytest.raises(ValueError, match="return_reference=-1600.0, this one"):
+            BaseLevelScheduler(beta=0.0007, max_level=4, return_reference=ref).load_state_dict(state)
+    # a state saved before return_reference existed was the paper's eq. 11 (R_ref = 0)
+    old = {k: v for k, v in BaseLevelScheduler(beta=0.0007, max_level=4).state_dict().items()
+           if k != "return_reference"}
+    BaseLevelScheduler(beta=0.0007, max_level=4).load_state_dict(old)
+    with pytest.raises(ValueError, match="return_reference=0.0, this one -1600.0"):
+        BaseLevelScheduler(beta=0.0007, max_level=4, return_reference=-1600.0).load_state_dict(old)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Any
 
 import torch
@@ -12,17 +13,41 @@ from torchrl.trainers.trainers import TrainerHookBase
 from torchrl_atq._checks import as_int
 from torchrl_atq.estimators import check_levels
 
-__all__ = ["BaseLevelScheduler", "base_level_for_return"]
+__all__ = ["BaseLevelScheduler", "base_level_for_return", "check_return_reference"]
 
 
-def base_level_for_return(reward: float, max_level: int, beta: float) -> int:
-    """Eq. 11: ``b = min(M - 1, floor((M - 1) exp(-beta R) + 1/2))``.
+def check_return_reference(return_reference: Any) -> float:
+    """``return_reference`` as a float; a clear error unless it is a finite real number."""
+    if isinstance(return_reference, bool) or not isinstance(return_reference, numbers.Real):
+        raise TypeError(
+            f"return_reference must be a finite real number (a return, e.g. -1600.0), got "
+            f"{return_reference!r} of type {type(return_reference).__name__}."
+        )
+    value = float(return_reference)
+    if not math.isfinite(value):
+        raise ValueError(f"return_reference must be a finite number, got {value}.")
+    return value
 
-    Very negative returns saturate at ``M - 1`` (no overflow); very large ones give 0.
+
+def base_level_for_return(reward: float, max_level: int, beta: float, return_reference: float = 0.0) -> int:
+    """Eq. 11 with the return measured from ``return_reference`` (``R_ref``):
+    ``b = min(M - 1, floor((M - 1) exp(-beta (R - R_ref)) + 1/2))``.
+
+    ``R_ref = 0`` (the default) is the paper's eq. 11. Returns ``R <= R_ref`` saturate at ``M - 1``
+    (no overflow); returns far above it give 0.
 
     Examples:
         >>> [base_level_for_return(r, 10, 0.00015) for r in (-1e9, 0.0, 1000.0, 5000.0, 20000.0)]
         [9, 9, 8, 4, 0]
+
+        A task with negative returns (Pendulum-v1: about -1500 at random, -200 or better
+        solved) keeps ``b = M - 1`` under the paper's eq. 11; measured from ``R_ref = -1600``
+        the base level falls as the return rises:
+
+        >>> [base_level_for_return(r, 4, 0.0007) for r in (-1500.0, -200.0)]
+        [3, 3]
+        >>> [base_level_for_return(r, 4, 0.0007, -1600.0) for r in (-1500.0, -1000.0, -200.0)]
+        [3, 2, 1]
     """
     reward = float(reward)
     if not math.isfinite(reward):
@@ -30,7 +55,7 @@ def base_level_for_return(reward: float, max_level: int, beta: float) -> int:
             f"The episodic return must be finite to set the base level, got {reward}. "
             "Check the environment's rewards (NaN/inf) before they reach the scheduler."
         )
-    exponent = -beta * reward
+    exponent = -beta * (reward - return_reference)
     top = max_level - 1
     if exponent > 700.0:  # exp would overflow: the formula saturates at M - 1
         return top
@@ -56,6 +81,11 @@ class BaseLevelScheduler(TrainerHookBase):
             attribute holding one (e.g. :class:`~torchrl_atq.loss.ATQSACLoss`). May be ``None``
             (then read :attr:`base_level` yourself).
         beta (float): ``beta >= 0`` of eq. 11 (Table 2/3 of the paper give it per task).
+        return_reference (float): ``R_ref``; eq. 11 is applied to ``R - R_ref`` instead of ``R``.
+            Defaults to ``0.0``, the paper's eq. 11. Eq. 11 keeps ``b = M - 1`` for every
+            negative return (``exp(-beta R) > 1``); on a task whose returns are negative (e.g.
+            Pendulum-v1, about -1500 at random) set ``R_ref`` below the worst return you expect
+            so that ``b`` falls as the return rises.
         max_level (int, optional): ``M``; defaults to the target's ``max_level``.
         reward_key (nested key): episodic return in the batch. Defaults to
             ``("next", "episode_reward")``.
@@ -86,6 +116,13 @@ class BaseLevelScheduler(TrainerHookBase):
         4
         >>> scheduler.observe(-100.0)
         9
+
+        With a return reference (Pendulum-v1's returns are negative; the quickstart's settings):
+
+        >>> pendulum = BaseLevelScheduler(SobolNormalSampler(dim=1, max_level=4), beta=0.0007,
+        ...                               return_reference=-1600.0)
+        >>> [pendulum.observe(r) for r in (-1500.0, -1000.0, -500.0, -200.0)]
+        [3, 2, 1, 1]
     """
 
     def __init__(
@@ -93,6 +130,7 @@ class BaseLevelScheduler(TrainerHookBase):
         target: Any = None,
         *,
         beta: float,
+        return_reference: float = 0.0,
         max_level: int | None = None,
         reward_key: NestedKey = ("next", "episode_reward"),
         done_key: NestedKey = ("next", "done"),
@@ -115,6 +153,7 @@ class BaseLevelScheduler(TrainerHookBase):
             raise ValueError(f"beta must be a finite number >= 0, got {beta}.")
         self.max_level = max_level
         self.beta = beta
+        self.return_reference = check_return_reference(return_reference)
         self.reward_key = reward_key
         self.done_key = done_key
         if initial_base_level is None:
@@ -146,8 +185,8 @@ class BaseLevelScheduler(TrainerHookBase):
             sampler.base_level = self.base_level
 
     def base_level_for(self, reward: float) -> int:
-        """Eq. 11 for this scheduler's ``M`` and ``beta``; a pure function of the return."""
-        return base_level_for_return(reward, self.max_level, self.beta)
+        """Eq. 11 for this scheduler's ``M``, ``beta`` and ``return_reference``; a pure function of the return."""
+        return base_level_for_return(reward, self.max_level, self.beta, self.return_reference)
 
     def observe(self, reward: float) -> int:
         """Take ``reward`` as the latest episodic return; set and return the new base level."""
@@ -216,13 +255,17 @@ class BaseLevelScheduler(TrainerHookBase):
             "num_returns": self.num_returns,
             "max_level": self.max_level,
             "beta": self.beta,
+            "return_reference": self.return_reference,
         }
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        for key in ("max_level", "beta"):
-            if state_dict.get(key, getattr(self, key)) != getattr(self, key):
+        # a state saved before return_reference existed was made with the paper's eq. 11 (R_ref = 0)
+        defaults = {"return_reference": 0.0}
+        for key in ("max_level", "beta", "return_reference"):
+            saved = state_dict.get(key, defaults.get(key, getattr(self, key)))
+            if saved != getattr(self, key):
                 raise ValueError(
-                    f"Checkpointed scheduler has {key}={state_dict[key]}, this one {getattr(self, key)}: "
+                    f"Checkpointed scheduler has {key}={saved}, this one {getattr(self, key)}: "
                     "build the scheduler with the checkpoint's settings."
                 )
         self.last_return = state_dict.get("last_return")
