@@ -45,6 +45,9 @@ network:
   scale_lb: 1.0e-4
 
 loss:
+  # how ATQ's actor term calls the critics on the [points, batch] rows: auto (ATQSACLoss's rule: one
+  # call per critic on the CPU or for <= 4 critics, vmap otherwise), vmap or loop. Same values.
+  actor_critic_call: auto
   deactivate_vmap: false         # vmap over the critic ensemble (the fast path for SAC-N)
 
 eval:

@@ -90,7 +90,8 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
                          base_level=None if adaptive else int(est.base_level), scramble=est.scramble,
                          level_decay=est.level_decay, num_qvalue_nets=cfg.network.num_qvalue_nets,
                          alpha_init=cfg.optim.alpha_init, gamma=cfg.optim.gamma, seed=cfg.seed,
-                         deactivate_vmap=cfg.loss.deactivate_vmap, device=device)
+                         deactivate_vmap=cfg.loss.deactivate_vmap, actor_critic_call=cfg.loss.actor_critic_call,
+                         device=device)
     scheduler = BaseLevelScheduler(loss, beta=est.beta) if adaptive else None
     if scheduler is not None and cfg.scheduler.feed == "dataset":
         scheduler.observe(float(dataset.episode_returns().mean()))

@@ -467,3 +467,18 @@ def test_figure_presets_sweep_the_paper_grid():
     assert fig4c.hydra.sweeper.params.estimator == "atq,qmc" and fig4c.env.name == "HalfCheetah-v5"
     qmc = make_cfg(["experiment=fig4c_atq_vs_qmc", "estimator=qmc"])
     assert 2 ** qmc.estimator.base_level == 256 and qmc.estimator.max_level == 10  # the paper's plain QMC
+
+
+@pytest.mark.parametrize("backend", ["tensorboard", "wandb"])
+def test_missing_logger_package_fails_before_anything_is_built(script, tmp_path, monkeypatch, backend):
+    """Without the backend's package the run stops at config time with the install command
+    (TorchRL's own ImportError would only come after the envs and models are built)."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == backend else real(name, *a))
+    with pytest.raises(ConfigError) as err:
+        run_inprocess(script, tmp_path / "run", TINY + ["env=inverted_pendulum", f"logger.backend={backend}"])
+    assert f"logger.backend='{backend}' needs the '{backend}' package" in str(err.value)
+    assert f'pip install -e ".[{backend}]"' in str(err.value)
+    assert not (tmp_path / "run").exists()

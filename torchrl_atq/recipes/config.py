@@ -19,6 +19,7 @@ Examples:
 """
 from __future__ import annotations
 
+import importlib.util
 import math
 from collections.abc import Iterable
 from typing import Any
@@ -33,7 +34,9 @@ __all__ = [
     "MUJOCO_V5_ENVS",
     "ADAPTIVE",
     "check_estimator_config",
+    "check_logger_backend",
     "check_online_config",
+    "check_run_config",
     "resolve_device",
 ]
 
@@ -58,6 +61,15 @@ STORAGES = ("tensor", "memmap")
 ACTIVATIONS = ("relu", "tanh", "elu", "silu", "leaky_relu")
 
 
+# Why not Hydra structured configs (dataclasses in the ConfigStore, checked in __post_init__)?
+# Tried with hydra 1.3.8 / omegaconf 2.3.1: (1) __post_init__ does not run when Hydra composes the
+# config, only on OmegaConf.to_object(cfg), and there the first failing dataclass raises, so the
+# "every problem at once" report is lost; (2) a wrong type (optim.lr=abc) fails inside Hydra as
+# "Error merging override optim.lr=abc", before our checks and without the accepted range;
+# (3) omegaconf 2.3 has no Union, so estimator.base_level ('adaptive' or an int) must be Any and
+# checked here anyway; (4) the group options (env/, estimator/, dataset/, experiment/) stay YAML,
+# so each key would still be written in the YAML, in the dataclass and where it is read. The key
+# strings below are the price of messages that name the key, the value and what is accepted.
 class ConfigError(ValueError):
     """A configuration value is wrong; the message lists every problem found."""
 
@@ -188,13 +200,40 @@ def check_env_name(c: Checker, key: str, name: Any) -> None:
 
 
 def check_run_config(cfg, c: Checker) -> None:
-    """``seed``, ``num_threads`` and the ``env`` group, shared by the online and offline recipes."""
+    """The keys the online and offline recipes share: ``seed``, ``num_threads``, the ``env`` group,
+    ``loss.*`` and ``logger.backend`` (whose package must be installed)."""
     c.integer("seed", cfg.seed, 0)
     if cfg.num_threads is not None:
         c.integer("num_threads", cfg.num_threads, 1)
     check_env_name(c, "env.name", cfg.env.name)
     c.number("env.beta", cfg.env.beta, low=0.0)
     c.integer("env.max_level", cfg.env.max_level, 1, MAX_LEVEL_LIMIT)
+    c.choice("loss.actor_critic_call", cfg.loss.actor_critic_call, ACTOR_CRITIC_CALLS)
+    c.choice("loss.deactivate_vmap", cfg.loss.deactivate_vmap, (True, False))
+    check_logger_backend(c, cfg.logger.backend)
+
+
+#: the package each logger backend imports, and the extra that installs it
+LOGGER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb"}
+
+
+def check_logger_backend(c: Checker, backend: Any, key: str = "logger.backend") -> None:
+    """``backend`` is one of :data:`LOGGER_BACKENDS` and its package is installed (TorchRL would
+    only fail once the envs and models are built).
+
+    Examples:
+        >>> c = Checker()
+        >>> check_logger_backend(c, "csv"); c.errors
+        []
+    """
+    if not c.choice(key, backend, LOGGER_BACKENDS):
+        return
+    package = LOGGER_PACKAGES.get(backend)
+    if package is not None and importlib.util.find_spec(package) is None:
+        c.fail(
+            f"{key}={backend!r} needs the {package!r} package, which is not installed: "
+            f"pip install -e \".[{backend}]\" (or pip install {package}); or use {key}=csv."
+        )
 
 
 def check_network_config(net, c: Checker) -> None:
@@ -275,13 +314,10 @@ def check_online_config(cfg) -> None:
 
     check_network_config(cfg.network, c)
 
-    c.choice("loss.actor_critic_call", cfg.loss.actor_critic_call, ACTOR_CRITIC_CALLS)
-    c.choice("loss.deactivate_vmap", cfg.loss.deactivate_vmap, (True, False))
     c.integer("eval.interval_frames", cfg.eval.interval_frames, 0)
     c.integer("eval.episodes", cfg.eval.episodes, 1)
     c.integer("checkpoint.interval_frames", cfg.checkpoint.interval_frames, 0)
     c.integer("checkpoint.keep", cfg.checkpoint.keep, 1)
-    c.choice("logger.backend", cfg.logger.backend, LOGGER_BACKENDS)
     c.integer("logger.log_interval_frames", cfg.logger.log_interval_frames, 1)
 
     comp = cfg.compile

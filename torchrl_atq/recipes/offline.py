@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from torchrl_atq.recipes.config import (
     ADAPTIVE,
-    LOGGER_BACKENDS,
     Checker,
     ConfigError,
     check_estimator_config,
@@ -84,7 +83,6 @@ def check_offline_config(cfg) -> None:
     c.integer("eval.max_steps", cfg.eval.max_steps, 1)
     c.integer("checkpoint.interval_updates", cfg.checkpoint.interval_updates, 0)
     c.integer("checkpoint.keep", cfg.checkpoint.keep, 1)
-    c.choice("logger.backend", cfg.logger.backend, LOGGER_BACKENDS)
     c.integer("logger.log_interval_updates", cfg.logger.log_interval_updates, 1)
     if cfg.estimator.base_level == ADAPTIVE and cfg.scheduler.feed == "eval" and cfg.eval.interval_updates == 0:
         c.fail("scheduler.feed='eval' needs evaluations during training: set eval.interval_updates > 0 "
