@@ -185,3 +185,17 @@ def test_cuda():
     g = torch.Generator(device="cuda").manual_seed(0)
     u = scrambled_sobol(1024, 6, generator=g)
     assert u.device.type == "cuda" and _one_per_stratum(u.cpu(), 1024)
+
+
+@pytest.mark.parametrize("dim", [1, 7, 1111])
+def test_none_is_torch_sobol_engine(dim):
+    # scramble="none" is torch's own unscrambled Sobol' sequence: SobolEngine draws in Gray-code
+    # order (its point k is our point k ^ (k >> 1)) and stores x 2^-30, we store x 2^-30 + 2^-53.
+    # Compared in float64 (SobolEngine.draw defaults to float32, which would round the digits).
+    n = 256
+    ours = scrambled_sobol(n, dim, scramble="none")
+    engine = torch.quasirandom.SobolEngine(dim, scramble=False).draw(n, dtype=torch.float64)
+    assert torch.equal(ours[:2] - 2.0**-53, engine[:2])  # the first points: same order
+    k = torch.arange(n)
+    assert torch.equal(ours[k ^ (k >> 1)] - 2.0**-53, engine)
+    assert torch.equal(sobol_digits(ours[k ^ (k >> 1)]), (engine * 2.0**SOBOL_DIGITS).long())

@@ -46,6 +46,7 @@ from __future__ import annotations
 import functools
 
 import torch
+from torch.quasirandom import SobolEngine
 
 from torchrl_atq._checks import as_int
 
@@ -73,10 +74,19 @@ _EPS = 2.0**-53
 
 @functools.lru_cache(maxsize=16)
 def _direction_numbers_cpu(dim: int) -> torch.Tensor:
-    """The Joe-Kuo direction numbers as integers ``v[j, k]`` (digit 0 = most significant bit 29)."""
-    state = torch.zeros(dim, SOBOL_DIGITS, dtype=torch.long)
-    torch._sobol_engine_initialize_state_(state, dim)
-    return state
+    """The Joe-Kuo direction numbers as integers ``v[j, k]`` (digit 0 = most significant bit 29).
+
+    Read from the public :class:`torch.quasirandom.SobolEngine` (its ``sobolstate``), so the
+    ``"none"`` points are exactly ``SobolEngine(dim, scramble=False).draw`` (in natural instead of
+    Gray-code order, offset by ``2^-53``; pinned by ``tests/test_qmc.py``).
+    """
+    state = SobolEngine(dim, scramble=False).sobolstate
+    if state.shape != (dim, SOBOL_DIGITS) or state.dtype != torch.long:
+        raise RuntimeError(
+            f"torch.quasirandom.SobolEngine.sobolstate has shape {tuple(state.shape)} and dtype "
+            f"{state.dtype}; torchrl_atq.qmc expects ({dim}, {SOBOL_DIGITS}) int64 direction numbers."
+        )
+    return state.clone()
 
 
 def check_scramble(scramble: str) -> str:
