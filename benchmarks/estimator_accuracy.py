@@ -163,7 +163,7 @@ class FixedPointsSampler(SobolNormalSampler):
             return super().sample(dim, batch_shape=batch_shape, device=device, dtype=dtype)
         dtype = dtype or torch.get_default_dtype()
         n = self._noise.shape[0]
-        self._record(None, n, n)
+        self.record_draw(None, n, n)
         return self._noise.to(device=device, dtype=dtype), self._weight.to(device=device, dtype=dtype)
 
 

@@ -177,3 +177,27 @@ def test_all_kinds_draw():
         s = _sampler(dim=2, estimator=kind, max_level=4, base_level=1)
         noise, w = s.sample(batch_shape=(3,))
         assert torch.isfinite(noise).all() and float(w.sum()) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_record_draw_is_public_and_checked():
+    s = SobolNormalSampler(dim=2, max_level=4, base_level=1)
+    s.record_draw(None, 1, 1)
+    s.record_draw(2, 8, 6)
+    assert (s.last_xi, s.last_num_points, s.last_num_evaluated) == (2, 8, 6)
+    assert (s.num_draws, s.total_evaluated) == (2, 7)
+    with pytest.raises(ValueError, match="exceeds"):
+        s.record_draw(None, 4, 5)
+    with pytest.raises(ValueError, match="n_evaluated"):
+        s.record_draw(None, 4, 0)
+    with pytest.raises(TypeError, match="xi"):
+        s.record_draw(1.5, 4, 4)
+
+
+@pytest.mark.parametrize("estimator, expected", [("atq", 3), ("qmc", 3), ("stochastic_qmc", 0), ("sac", 3)])
+def test_effective_base_level(estimator, expected):
+    s = _sampler(dim=2, estimator=estimator, max_level=6, base_level=3)
+    assert s.effective_base_level == expected
+    if estimator == "stochastic_qmc":
+        # what the draws use: point sets of 2^(0 + xi), xi in 1..6
+        sizes = {(s.sample(), s.last_num_points)[1] for _ in range(60)}
+        assert min(sizes) == 2 and len(sizes) > 2

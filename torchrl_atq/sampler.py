@@ -136,6 +136,14 @@ class SobolNormalSampler(TensorDictModuleBase):
         _, self._base_level = check_levels(self.max_level, value)
 
     @property
+    def effective_base_level(self) -> int:
+        """The base level the draws actually use: 0 for ``"stochastic_qmc"``, else :attr:`base_level`.
+
+        This is what :class:`~torchrl_atq.loss.ATQSACLoss` reports as ``base_level``.
+        """
+        return effective_base_level(self.estimator, self.base_level)
+
+    @property
     def expected_sample_size(self) -> float:
         """Mean point-set size per draw at the current base level (``(M-b+1) 2^b`` for ATQ)."""
         return expected_sample_size(self.max_level, self.base_level, self.level_decay, self.estimator)
@@ -184,11 +192,11 @@ class SobolNormalSampler(TensorDictModuleBase):
             gen = self.generator
             work_device = gen.device if gen is not None else device
             noise = torch.randn(*batch_shape, 1, dim, generator=gen, device=work_device, dtype=dtype)
-            self._record(None, 1, 1)
+            self.record_draw(None, 1, 1)
             return noise.to(device), torch.ones(1, device=device, dtype=dtype)
         xi = None
         if self.estimator in TWO_LEVEL_ESTIMATORS:
-            b = effective_base_level(self.estimator, self.base_level)
+            b = self.effective_base_level
             xi = draw_level(self.max_level, b, self.level_decay, generator=self._cpu_generator())
         weights = estimator_weights(self.estimator, self.max_level, self.base_level, xi, self.level_decay)
         n_points = weights.numel()
@@ -200,7 +208,7 @@ class SobolNormalSampler(TensorDictModuleBase):
                 noise, weights = noise[first:], weights[first:]
             else:
                 noise, weights = noise[keep.to(noise.device)], weights[keep]
-        self._record(xi, n_points, weights.numel())
+        self.record_draw(xi, n_points, weights.numel())
         return noise, weights.to(device=device, dtype=dtype)
 
     def _cpu_generator(self) -> torch.Generator | None:
@@ -211,12 +219,34 @@ class SobolNormalSampler(TensorDictModuleBase):
         seed = int(torch.randint(0, 2**62, (1,), generator=gen, device=gen.device).item())
         return torch.Generator().manual_seed(seed)
 
-    def _record(self, xi, n_points: int, n_evaluated: int) -> None:
+    @torch.compiler.disable
+    def record_draw(self, xi: int | None, n_points: int, n_evaluated: int) -> None:
+        """Record one draw in the statistics (``last_*``, ``total_evaluated``, ``num_draws``).
+
+        :meth:`sample` calls it for every draw. Call it yourself when the actor term was evaluated
+        without :meth:`sample`: :class:`~torchrl_atq.loss.ATQSACLoss` does for ``estimator="sac"``
+        (``record_draw(None, 1, 1)``: one sample per state), and a subclass that returns points of
+        its own (``benchmarks/estimator_accuracy.py``) records what it returned.
+
+        Args:
+            xi (int | None): the stochastic level drawn (``None`` for one-level kinds).
+            n_points (int): size of the point set drawn, zero weights included.
+            n_evaluated (int): points returned for evaluation (non-zero weights).
+        """
+        if xi is not None:
+            xi = as_int(xi, "xi", 1)
+        n_points = as_int(n_points, "n_points", 1)
+        n_evaluated = as_int(n_evaluated, "n_evaluated", 1)
+        if n_evaluated > n_points:
+            raise ValueError(f"n_evaluated={n_evaluated} exceeds the drawn n_points={n_points}.")
         self.last_xi = xi
         self.last_num_points = n_points
         self.last_num_evaluated = n_evaluated
         self.total_evaluated += n_evaluated
         self.num_draws += 1
+
+    # TODO(remove with the loss's last caller): ATQSACLoss.actor_loss still calls the old name
+    _record = record_draw
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write the shared noise ``[*batch, n, dim]`` and weights ``[*batch, n]`` to ``tensordict``."""
