@@ -92,7 +92,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
                          alpha_init=cfg.optim.alpha_init, gamma=cfg.optim.gamma, seed=cfg.seed,
                          deactivate_vmap=cfg.loss.deactivate_vmap, actor_critic_call=cfg.loss.actor_critic_call,
                          device=device)
-    scheduler = BaseLevelScheduler(loss, beta=est.beta) if adaptive else None
+    scheduler = BaseLevelScheduler(loss, beta=est.beta, return_reference=est.return_reference) if adaptive else None
     if scheduler is not None and cfg.scheduler.feed == "dataset":
         scheduler.observe(float(dataset.episode_returns().mean()))
     target_updater = SoftUpdate(loss, eps=cfg.optim.target_update_polyak)

@@ -103,7 +103,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         device=device,
     )
     target_updater = SoftUpdate(loss, eps=cfg.optim.target_update_polyak)
-    scheduler = BaseLevelScheduler(loss, beta=est.beta) if adaptive else None
+    scheduler = BaseLevelScheduler(loss, beta=est.beta, return_reference=est.return_reference) if adaptive else None
 
     def adam(params):
         return torch.optim.Adam(params, lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay, eps=cfg.optim.adam_eps)

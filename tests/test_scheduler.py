@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -218,3 +219,51 @@ def test_return_reference_checkpoint():
     BaseLevelScheduler(beta=0.0007, max_level=4).load_state_dict(old)
     with pytest.raises(ValueError, match="return_reference=0.0, this one -1600.0"):
         BaseLevelScheduler(beta=0.0007, max_level=4, return_reference=-1600.0).load_state_dict(old)
+
+
+# ------------------------------------------------------------------ the online recipe's estimator.return_reference
+def _online_cfg(overrides):
+    from hydra import compose, initialize_config_dir
+
+    conf = Path(__file__).resolve().parents[1] / "conf"
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        return compose("online", overrides=list(overrides))
+
+
+def test_recipe_config_return_reference():
+    from torchrl_atq.recipes.config import ConfigError, check_online_config
+
+    assert _online_cfg([]).estimator.return_reference == 0.0  # the paper's tasks: eq. 11 as written
+    pendulum = _online_cfg(["env=pendulum"])
+    assert (pendulum.estimator.return_reference, pendulum.estimator.beta) == (-1600.0, 0.0007)
+    check_online_config(pendulum)
+    check_online_config(_online_cfg(["experiment=quickstart", "estimator.return_reference=-2000"]))
+    for bad in ("nan", "inf", "low"):
+        with pytest.raises(ConfigError, match="estimator.return_reference must be a finite number, got"):
+            check_online_config(_online_cfg([f"estimator.return_reference={bad}"]))
+
+
+@pytest.mark.slow
+def test_online_recipe_builds_the_scheduler_with_the_reference(tmp_path):
+    """A 200-frame Pendulum-v1 run: the checkpointed scheduler carries R_ref and b follows it."""
+    import importlib.util
+
+    script_path = Path(__file__).resolve().parents[1] / "sota_scripts" / "atq_sac_online.py"
+    spec = importlib.util.spec_from_file_location("atq_sac_online_sched", script_path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    # a random policy's return is about -1200; measured from R_ref = -10000, eq. 11 gives b = 0
+    # (3 exp(-0.0007 * 8800) = 0.006), where R_ref = 0 would keep b = M - 1 = 3
+    cfg = _online_cfg(["env=pendulum", "estimator=atq", "estimator.return_reference=-10000",
+                       "collector.total_frames=200", "collector.init_random_frames=100",
+                       "collector.frames_per_batch=50", "optim.batch_size=16", "network.num_cells=16",
+                       "eval.interval_frames=0", "eval.episodes=1", "checkpoint.interval_frames=0",
+                       "logger.log_interval_frames=50", "progress_bar=false", "replay_buffer.size=1000"])
+    summary = script.train(cfg, tmp_path / "run")
+    assert summary["episodes"] == 1
+    state = torch.load(Path(summary["checkpoint"]) / "state.pt", weights_only=True)
+    sched = state["scheduler"]
+    assert sched["return_reference"] == -10000.0 and sched["num_returns"] == 1
+    assert -2000 < sched["last_return"] < 0
+    assert sched["base_level"] == base_level_for_return(sched["last_return"], 4, 0.0007, -10000.0) == 0
+    assert state["loss"]["sampler._extra_state"]["base_level"] == 0

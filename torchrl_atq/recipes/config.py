@@ -160,6 +160,8 @@ def check_estimator_config(est, checker: Checker | None = None, prefix: str = "e
     m = est.get("max_level")
     m_ok = c.integer(f"{prefix}.max_level", m, 1, MAX_LEVEL_LIMIT)
     c.number(f"{prefix}.beta", est.get("beta"), low=0.0)
+    if "return_reference" in est:  # R_ref of eq. 11 (BaseLevelScheduler), any finite return
+        c.number(f"{prefix}.return_reference", est.get("return_reference"))
     b = est.get("base_level")
     if b == ADAPTIVE:
         if kind_ok and kind in ("stochastic_qmc", "sac"):
