@@ -39,12 +39,13 @@ from torchrl_atq.recipes.checkpoint import (  # noqa: E402
     find_checkpoint,
 )
 from torchrl_atq.recipes.config import ADAPTIVE, resolve_device, resume_metadata  # noqa: E402
-from torchrl_atq.recipes.datasets import make_replay_buffer, normalized_score  # noqa: E402
 from torchrl_atq.recipes.envs import env_specs, make_env  # noqa: E402
 from torchrl_atq.recipes.evaluation import evaluate  # noqa: E402
 from torchrl_atq.recipes.logging import ProgressBar, log_metrics, make_logger, truncate_csv_logs  # noqa: E402
 from torchrl_atq.recipes.models import make_atq_loss, make_sac_models  # noqa: E402
-from torchrl_atq.recipes.offline import check_offline_config, dataset_from_config, score_references  # noqa: E402
+from torchrl_atq.recipes.offline import check_offline_config, dataset_from_config  # noqa: E402
+from torchrl_atq.recipes.replay import make_replay_buffer  # noqa: E402
+from torchrl_atq.recipes.scores import normalized_score, reference_scores  # noqa: E402
 
 
 class _History:
@@ -77,7 +78,9 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
     specs = env_specs(eval_env)
     dataset = dataset_from_config(cfg.dataset, seed=cfg.seed, obs_dim=specs["obs_dim"],
                                   action_dim=specs["action_dim"], env_id=cfg.env.name)
-    ref_min, ref_max, ref_origin = score_references(cfg.dataset, dataset)
+    ref_min, ref_max, ref_origin = reference_scores(
+        *(cfg.dataset.get(k) for k in ("name", "dataset_id", "path")), dataset.name, metadata=dataset.metadata,
+        ref_min_score=cfg.dataset.ref_min_score, ref_max_score=cfg.dataset.ref_max_score)
     replay_buffer = make_replay_buffer(dataset, cfg.optim.batch_size, device=device)
 
     # ---- SAC-N: actor, N critics, the ATQ loss, target networks, optimizers

@@ -38,13 +38,8 @@ if str(ROOT) not in sys.path:
 from tensordict import TensorDict  # noqa: E402
 from torchrl.envs.utils import ExplorationType, set_exploration_type  # noqa: E402
 
-from torchrl_atq.recipes.datasets import (  # noqa: E402
-    D4RL_REF_SCORES,
-    env_family,
-    normalized_score,
-    write_d4rl_hdf5,
-    write_minari,
-)
+from torchrl_atq.recipes.scores import D4RL_REF_SCORES, env_family, normalized_score  # noqa: E402
+from torchrl_atq.recipes.writers import write_d4rl_hdf5, write_minari  # noqa: E402
 
 POLICY_FORMAT = "torchrl_atq.policy/1"
 

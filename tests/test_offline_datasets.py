@@ -8,21 +8,11 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_atq.recipes.datasets import (
-    D4RL_REF_SCORES,
-    DatasetError,
-    OfflineDataset,
-    _clean_torchrl_d4rl,
-    load_dataset,
-    load_minari,
-    make_replay_buffer,
-    normalized_score,
-    read_d4rl_hdf5,
-    reference_scores,
-    select_fraction,
-    write_d4rl_hdf5,
-    write_minari,
-)
+from torchrl_atq.recipes.readers import _clean_torchrl_d4rl, load_dataset, load_minari, read_d4rl_hdf5
+from torchrl_atq.recipes.replay import make_replay_buffer, select_fraction
+from torchrl_atq.recipes.scores import D4RL_REF_SCORES, NoReferenceScores, normalized_score, reference_scores
+from torchrl_atq.recipes.transitions import DatasetError, OfflineDataset
+from torchrl_atq.recipes.writers import write_d4rl_hdf5, write_minari
 
 
 def d4rl_qlearning_reference(dataset, terminate_on_end=False, max_episode_steps=1000):
@@ -122,15 +112,36 @@ def test_hdf5_episode_ids_follow_terminals_and_timeouts(tmp_path):
     assert ds.num_episodes <= expected_episodes
 
 
-def test_hdf5_next_observations_field_is_used_and_last_row_kept(tmp_path):
-    fields = random_d4rl_fields(n=100, timeouts=False)
-    fields["next_observations"] = fields["observations"] + 100.0
-    ds = read_d4rl_hdf5(write_fields(tmp_path / "d.hdf5", fields))
-    assert len(ds) == 100
-    np.testing.assert_array_equal(ds.data["next", "observation"].numpy(), fields["next_observations"])
-    old = read_d4rl_hdf5(tmp_path / "d.hdf5", use_next_observations=False)
-    assert len(old) == 99
-    np.testing.assert_array_equal(old.data["next", "observation"].numpy(), fields["observations"][1:])
+@pytest.mark.parametrize("terminate_on_end", [False, True])
+def test_hdf5_with_next_observations_keeps_d4rl_rows_and_rewards(tmp_path, terminate_on_end):
+    """A file with next_observations (a Hopper-sized one, as in the report of 347 vs 346 rows):
+    qlearning_dataset's loop stops at N - 2, so the last row is dropped here too."""
+    fields = random_d4rl_fields(n=347, obs_dim=11, act_dim=3, seed=4)
+    fields["terminals"][-1] = False
+    fields["timeouts"][-1] = False  # the last row is an ordinary row: only the loop bound drops it
+    fields["next_observations"] = np.concatenate([fields["observations"][1:], fields["observations"][:1]]) + 0.5
+    ds = read_d4rl_hdf5(write_fields(tmp_path / "hopper.hdf5", fields), terminate_on_end=terminate_on_end)
+    ref = d4rl_qlearning_reference(fields, terminate_on_end=terminate_on_end)
+    assert len(ds) == len(ref["rewards"]) == 346 - (0 if terminate_on_end else int(fields["timeouts"].sum()))
+    assert float(ds.data["next", "reward"].double().sum()) == pytest.approx(float(ref["rewards"].astype(np.float64).sum()),
+                                                                            rel=0, abs=1e-9)
+    np.testing.assert_array_equal(ds.data["next", "reward"].squeeze(-1).numpy(), ref["rewards"])
+    np.testing.assert_array_equal(ds.data["observation"].numpy(), ref["observations"])
+    np.testing.assert_array_equal(ds.data["action"].numpy(), ref["actions"])
+    np.testing.assert_array_equal(ds.data["next", "terminated"].squeeze(-1).numpy(), ref["terminals"])
+    # s' comes from the file's next_observations; d4rl's observations[i + 1] differs only where the
+    # file says so (here: everywhere, by 0.5)
+    kept = np.nonzero(~fields["timeouts"][:-1] | terminate_on_end)[0]
+    np.testing.assert_array_equal(ds.data["next", "observation"].numpy(), fields["next_observations"][kept])
+    plain = read_d4rl_hdf5(tmp_path / "hopper.hdf5", use_next_observations=False, terminate_on_end=terminate_on_end)
+    np.testing.assert_array_equal(plain.data["next", "observation"].numpy(), ref["next_observations"])
+
+
+def test_hdf5_single_row_has_no_transition(tmp_path):
+    fields = random_d4rl_fields(n=1, timeouts=False)
+    fields["next_observations"] = fields["observations"]
+    with pytest.raises(DatasetError, match="no usable transition"):
+        read_d4rl_hdf5(write_fields(tmp_path / "one.hdf5", fields))
 
 
 def test_hdf5_without_timeouts_uses_max_episode_steps_like_d4rl(tmp_path):
@@ -154,12 +165,17 @@ def test_hdf5_metadata_and_reference_scores(tmp_path):
                         {"env_id": "HalfCheetah-v5", "ref_min_score": -1.0, "ref_max_score": 3.0, "policy_return": 2.5})
     ds = read_d4rl_hdf5(path, expected_obs_dim=17, expected_action_dim=6)
     assert ds.metadata["env_id"] == "HalfCheetah-v5" and ds.metadata["policy_return"] == 2.5
-    assert reference_scores(ds.name, ds.metadata) == (-1.0, 3.0, "metadata")
-    assert reference_scores(ds.name, ds.metadata, 0.0, 10.0) == (0.0, 10.0, "override")
+    assert reference_scores(ds.name, metadata=ds.metadata) == (-1.0, 3.0, "metadata")
+    assert reference_scores(ds.name, metadata=ds.metadata, ref_min_score=0.0, ref_max_score=10.0) == (
+        0.0, 10.0, "override")
     assert reference_scores("hopper-medium-replay-v2") == (*D4RL_REF_SCORES["hopper"], "d4rl:hopper")
-    assert reference_scores("x.hdf5", {"env_id": "Walker2d-v5"})[2] == "d4rl:walker2d"
-    with pytest.raises(ValueError, match="No reference scores for 'pen-human-v1'"):
+    assert reference_scores("x.hdf5", metadata={"env_id": "Walker2d-v5"})[2] == "d4rl:walker2d"
+    # the first name that names a family wins; None entries (unset config keys) are skipped
+    assert reference_scores(None, "data/x.hdf5", "hopper-medium-v2", "walker2d")[2] == "d4rl:hopper"
+    with pytest.raises(NoReferenceScores, match="No reference scores for 'pen-human-v1'"):
         reference_scores("pen-human-v1")
+    with pytest.raises(ValueError, match="max > min"):
+        reference_scores("hopper", ref_min_score=2.0, ref_max_score=1.0)
     with pytest.raises(ValueError, match="both"):
         reference_scores("hopper", ref_min_score=1.0)
 
@@ -189,6 +205,73 @@ def test_not_hdf5(tmp_path):
     bad.write_text("not an hdf5 file")
     with pytest.raises(DatasetError, match="bad.hdf5.*not a readable HDF5"):
         read_d4rl_hdf5(bad)
+
+
+def _corrupt(path, start, stop):
+    data = bytearray(path.read_bytes())
+    assert stop <= len(data), (len(data), stop)
+    data[start:stop] = b"\xab" * (stop - start)
+    path.write_bytes(bytes(data))
+    return path
+
+
+@pytest.mark.parametrize("writer", ["h5py", "write_d4rl_hdf5"])
+def test_corrupted_hdf5_is_a_dataset_error_on_every_read(tmp_path, writer):
+    """Bytes 200-800 overwritten (the file's object headers): h5py raises RuntimeError('bad local
+    heap signature'); every read, by any entry point, gives the DatasetError naming the file."""
+    fields = random_d4rl_fields(n=300)
+    path = tmp_path / "damaged.hdf5"
+    if writer == "h5py":
+        write_fields(path, fields, {"env_id": "Hopper-v5"})
+    else:
+        write_d4rl_hdf5(path, metadata={"env_id": "Hopper-v5"}, **fields)
+    read_d4rl_hdf5(path)  # readable before
+    _corrupt(path, 200, 800)
+    for read in (lambda: read_d4rl_hdf5(path), lambda: load_dataset("hdf5", path=str(path)),
+                 lambda: read_d4rl_hdf5(path, terminate_on_end=True, use_next_observations=False)):
+        with pytest.raises(DatasetError, match=r"damaged\.hdf5: not a readable HDF5 file: could not read .*"
+                                               r"\(RuntimeError: .*\)\. The file is damaged") as err:
+            read()
+        assert err.value.__cause__ is None and err.value.__suppress_context__  # no h5py traceback chained
+
+
+def test_corrupted_compressed_data_names_the_field(tmp_path):
+    """Damage inside a gzip chunk (past the headers) is found when the field is read; the error
+    says which field."""
+    fields = random_d4rl_fields(n=3000, obs_dim=40)
+    path = write_d4rl_hdf5(tmp_path / "chunks.hdf5", **fields)
+    with h5py.File(path) as f:
+        offset = f["observations"].id.get_chunk_info(0).byte_offset
+    _corrupt(path, offset + 100, offset + 400)
+    for _ in range(2):
+        with pytest.raises(DatasetError, match=r"chunks\.hdf5: not a readable HDF5 file: could not read field "
+                                               r"'observations' \(OSError: "):
+            read_d4rl_hdf5(path)
+
+
+def test_d4rl_source_without_network_says_it_downloads(tmp_path, monkeypatch):
+    """No network (name resolution and connections fail): one clear error, no 80-line URLError."""
+    import socket
+
+    def no_dns(*args, **kwargs):
+        raise socket.gaierror(socket.EAI_NONAME, "Name or service not known (network disabled by the test)")
+
+    def no_connect(self, *args, **kwargs):
+        raise OSError(101, "Network is unreachable (network disabled by the test)")
+
+    monkeypatch.setattr(socket, "getaddrinfo", no_dns)
+    monkeypatch.setattr(socket.socket, "connect", no_connect)
+    cache = tmp_path / "d4rl_cache"
+    with pytest.raises(DatasetError) as err:
+        load_dataset("d4rl", dataset_id="hopper-medium-v2", root=str(cache))
+    msg = str(err.value)
+    assert msg.startswith("d4rl:hopper-medium-v2: dataset.source=d4rl downloads the dataset")
+    assert "download failed: URLError: " in msg and "network disabled by the test" in msg
+    assert "dataset.source=hdf5 dataset.path=" in msg and "sota_scripts/make_dataset.py" in msg
+    assert err.value.__cause__ is None and err.value.__suppress_context__
+    assert not cache.exists() or not any(cache.rglob("*"))  # nothing half-written in the cache
+    with pytest.raises(DatasetError, match=r"d4rl:hopper-meduim-v2: not a D4RL dataset id .*'hopper-medium-v2'"):
+        load_dataset("d4rl", dataset_id="hopper-meduim-v2", root=str(cache))
 
 
 @pytest.mark.parametrize("key", ["observations", "actions", "rewards", "terminals"])
@@ -244,6 +327,7 @@ def test_write_d4rl_hdf5_round_trip_and_rejects_nan(tmp_path):
     path = write_d4rl_hdf5(tmp_path / "out.hdf5", metadata={"env_id": "Hopper-v5", "policy_return": 3.0}, **f)
     ds = read_d4rl_hdf5(path)
     keep = ~f["timeouts"]
+    keep[-1] = False
     np.testing.assert_array_equal(ds.data["next", "reward"].squeeze(-1).numpy(), f["rewards"][keep])
     assert ds.metadata["env_id"] == "Hopper-v5"
     f["rewards"][3] = np.nan
@@ -292,7 +376,7 @@ def test_fraction_one_and_invalid():
 
 def test_fraction_of_hdf5_file_is_whole_d4rl_episodes(tmp_path):
     fields = random_d4rl_fields(n=400)
-    ds = load_dataset("hdf5", path=str(write_fields(tmp_path / "d.hdf5", fields)), fraction=0.3, fraction_seed=1)
+    ds = select_fraction(load_dataset("hdf5", path=str(write_fields(tmp_path / "d.hdf5", fields))), 0.3, seed=1)
     full = read_d4rl_hdf5(tmp_path / "d.hdf5")
     for e in torch.unique(ds.data["episode"]):
         assert (ds.data["episode"] == e).sum() == (full.data["episode"] == e).sum()
@@ -376,11 +460,11 @@ def test_minari_round_trip_rewards_and_terminations_equal_source(tmp_path, monke
                                   np.concatenate([e.observations[:-1] for e in src_eps]).astype(np.float32))
     assert float(td["next", "reward"].abs().sum()) > 0  # not MinariExperienceReplay's all-zero data
     assert ds.num_episodes == 4 and td["episode"].tolist()[:10] == [0] * 9 + [1]
-    assert reference_scores(ds.name, ds.metadata) == (-280.0, 12135.0, "metadata")
+    assert reference_scores(ds.name, metadata=ds.metadata) == (-280.0, 12135.0, "metadata")
     # the same dataset through an explicit store root, and the dispatcher with a fraction
     monkeypatch.delenv("MINARI_DATASETS_PATH")
-    again = load_dataset("minari", dataset_id="test/cheetah/tiny-v0", root=str(tmp_path / "store"),
-                         fraction=0.5, fraction_seed=0)
+    again = select_fraction(load_dataset("minari", dataset_id="test/cheetah/tiny-v0", root=str(tmp_path / "store")),
+                            0.5, seed=0)
     assert again.num_episodes == 2
     with pytest.raises(DatasetError, match="observation size 17 but the environment observes 11"):
         load_minari("test/cheetah/tiny-v0", root=str(tmp_path / "store"), expected_obs_dim=11)

@@ -19,7 +19,8 @@ from hydra import compose, initialize_config_dir
 
 from torchrl_atq.recipes.checkpoint import CheckpointError
 from torchrl_atq.recipes.config import ConfigError
-from torchrl_atq.recipes.datasets import DatasetError, load_minari, read_d4rl_hdf5
+from torchrl_atq.recipes.readers import load_minari, read_d4rl_hdf5
+from torchrl_atq.recipes.transitions import DatasetError
 from torchrl_atq.recipes.logging import read_scalars
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -233,7 +234,7 @@ def test_make_dataset_medium_from_policy_snapshot_with_minari(tmp_path):
     ds = read_d4rl_hdf5(out, terminate_on_end=True)
     assert ds.metadata["kind"] == "medium" and ds.metadata["policy_eval_return"] == 12.0
     assert ds.metadata["action_mode"] == "sampled"
-    assert ds.metadata["ref_max_score"] == 1000.0 and len(ds) == 300
+    assert ds.metadata["ref_max_score"] == 1000.0 and len(ds) == 300 - 1  # d4rl drops the last row
     # InvertedPendulum terminates: the same episodes, rewards and terminations through Minari
     mds = load_minari("local/ip/medium-v0", root=str(tmp_path / "minari"))
     assert mds.metadata["env_id"] == "InvertedPendulum-v5" and mds.metadata["ref_max_score"] == 1000.0
@@ -364,7 +365,7 @@ def test_minari_source_run_with_base_level_fed_by_the_dataset(tmp_path):
     """dataset.source=minari end to end, and scheduler.feed=dataset (eq. 11 on the data's mean return)."""
     pytest.importorskip("minari")
     from torchrl_atq import base_level_for_return
-    from torchrl_atq.recipes.datasets import write_minari
+    from torchrl_atq.recipes.writers import write_minari
 
     rng = np.random.default_rng(0)
     episodes = []

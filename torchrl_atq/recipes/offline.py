@@ -21,12 +21,13 @@ from torchrl_atq.recipes.config import (
     check_run_config,
     resolve_device,
 )
-from torchrl_atq.recipes.datasets import OfflineDataset, env_family, load_dataset, reference_scores
+from torchrl_atq.recipes.readers import SOURCES, load_dataset
+from torchrl_atq.recipes.replay import select_fraction
+from torchrl_atq.recipes.transitions import OfflineDataset
 
 __all__ = ["SOURCES", "FEEDS", "check_dataset_config", "check_offline_config", "dataset_from_config",
-           "score_references", "ConfigError"]
+           "ConfigError"]
 
-SOURCES = ("hdf5", "minari", "d4rl")
 #: what the adaptive base level (eq. 11) is fed offline: the latest evaluation return, or the mean
 #: episode return of the dataset (a fixed b for the whole run)
 FEEDS = ("eval", "dataset")
@@ -95,25 +96,16 @@ def dataset_from_config(ds, *, seed: int, obs_dim: int | None = None, action_dim
                         env_id: str | None = None) -> OfflineDataset:
     """Load the config's dataset, checked against the env's sizes; ``fraction`` of its episodes
     chosen with ``dataset.fraction_seed`` (``seed`` when null)."""
-    fraction_seed = ds.get("fraction_seed")
-    return load_dataset(
+    dataset = load_dataset(
         ds.source,
         path=ds.get("path"),
         dataset_id=ds.get("dataset_id"),
         root=ds.get("root"),
         download=bool(ds.get("download", False)),
-        fraction=float(ds.fraction),
-        fraction_seed=int(seed if fraction_seed is None else fraction_seed),
         expected_obs_dim=obs_dim,
         expected_action_dim=action_dim,
         env_id=env_id,
         terminate_on_end=bool(ds.get("terminate_on_end", False)),
     )
-
-
-def score_references(ds_cfg, dataset: OfflineDataset) -> tuple[float, float, str]:
-    """Normalized-score references: ``dataset.ref_min_score/ref_max_score``, else the dataset's
-    metadata, else D4RL's table for the env family named by ``dataset.name`` / id / path."""
-    names = [ds_cfg.get(k) for k in ("name", "dataset_id", "path")] + [dataset.name]
-    name = next((n for n in names if n and env_family(n)), dataset.name)
-    return reference_scores(name, dataset.metadata, ds_cfg.get("ref_min_score"), ds_cfg.get("ref_max_score"))
+    fraction_seed = ds.get("fraction_seed")
+    return select_fraction(dataset, float(ds.fraction), int(seed if fraction_seed is None else fraction_seed))
