@@ -239,9 +239,10 @@ def test_make_dataset_medium_from_policy_snapshot_with_minari(tmp_path):
     mds = load_minari("local/ip/medium-v0", root=str(tmp_path / "minari"))
     assert mds.metadata["env_id"] == "InvertedPendulum-v5" and mds.metadata["ref_max_score"] == 1000.0
     assert ds.data["next", "terminated"].any()
-    assert torch.equal(mds.data["next", "terminated"], ds.data["next", "terminated"])
-    assert torch.equal(mds.data["next", "reward"], ds.data["next", "reward"])
-    assert torch.equal(mds.data["episode"], ds.data["episode"])
+    assert len(mds) == len(ds) + 1  # Minari keeps the last row, d4rl's qlearning_dataset does not
+    assert torch.equal(mds.data["next", "terminated"][:-1], ds.data["next", "terminated"])
+    assert torch.equal(mds.data["next", "reward"][:-1], ds.data["next", "reward"])
+    assert torch.equal(mds.data["episode"][:-1], ds.data["episode"])
     with pytest.raises(FileNotFoundError, match="missing.pt"):
         make_dataset.main(["medium", "--policy", str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x.hdf5")])
 
