@@ -3,10 +3,9 @@ from __future__ import annotations
 
 import torch
 import torch.distributions as D
-from tensordict import TensorDictBase
-from tensordict.nn import dispatch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import CompositeDistribution, dispatch
 from torch import Tensor
-from torch.distributions.utils import _sum_rightmost
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss
 from torchrl.objectives.utils import _vmap_func
@@ -14,13 +13,82 @@ from torchrl.objectives.utils import _vmap_func
 from torchrl_atq.estimators import check_estimator
 from torchrl_atq.sampler import SobolNormalSampler
 
-__all__ = ["ACTOR_CRITIC_CALLS", "ATQSACLoss", "reparameterize_at"]
+__all__ = ["ACTOR_CRITIC_CALLS", "ACTOR_CRITIC_DTYPES", "ATQSACLoss", "check_actor_critic_dtype", "reparameterize_at"]
 
 #: accepted values of ``ATQSACLoss(actor_critic_call=...)``
 ACTOR_CRITIC_CALLS = ("auto", "vmap", "loop")
 
+#: accepted names of ``ATQSACLoss(actor_critic_dtype=...)`` (``None`` or a ``torch.dtype`` also work)
+ACTOR_CRITIC_DTYPES = {"bfloat16": torch.bfloat16, "float16": torch.float16, "float32": torch.float32}
 
-def _normal_parts(dist: D.Distribution):
+#: rows (points x states) per chunk of the actor term on the CPU with ``actor_chunk_rows="auto"``;
+#: measured by ``benchmarks/update_cost.py --chunks`` (docs/RESULTS.md): bf16 stays in cache there
+AUTO_CHUNK_ROWS_CPU = 4096
+
+
+def check_actor_critic_dtype(value) -> torch.dtype | None:
+    """``None`` or the ``torch.dtype`` named by ``value`` (``"bfloat16"``, ``"float16"``, ``"float32"``).
+
+    Examples:
+        >>> check_actor_critic_dtype("bfloat16"), check_actor_critic_dtype(None)
+        (torch.bfloat16, None)
+        >>> check_actor_critic_dtype("int8")
+        Traceback (most recent call last):
+        ...
+        ValueError: actor_critic_dtype must be None, 'bfloat16', 'float16', 'float32' or the matching torch.dtype, got 'int8'.
+    """
+    if value is None or (isinstance(value, str) and value.lower() in ("none", "null")):
+        return None
+    if isinstance(value, str) and value in ACTOR_CRITIC_DTYPES:
+        return ACTOR_CRITIC_DTYPES[value]
+    if isinstance(value, torch.dtype) and value in ACTOR_CRITIC_DTYPES.values():
+        return value
+    raise ValueError(
+        "actor_critic_dtype must be None, 'bfloat16', 'float16', 'float32' or the matching torch.dtype, "
+        f"got {value!r}."
+    )
+
+
+def _check_chunk_rows(value) -> int | str | None:
+    if value is None or value == "auto":
+        return value
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"actor_chunk_rows must be 'auto', None or an integer >= 1, got {value!r}.")
+    return value
+
+
+def _autocast_dtype(device: torch.device, dtype: torch.dtype | None, param_dtype: torch.dtype) -> torch.dtype | None:
+    """The autocast dtype for critic evaluations on ``device`` (``None``: no autocast), or a clear error."""
+    if dtype is None or dtype == param_dtype:
+        return None
+    if dtype == torch.float32:
+        raise ValueError(
+            f"actor_critic_dtype=float32 asks for float32 critic evaluations, but the critics are {param_dtype}: "
+            "autocast only lowers precision. Use None (the critics' own dtype) or cast the critics."
+        )
+    supported = {
+        "cpu": (torch.bfloat16, torch.float16),
+        "cuda": (torch.float16,) + ((torch.bfloat16,) if torch.cuda.is_available() and torch.cuda.is_bf16_supported() else ()),
+    }.get(device.type, ())
+    if not torch.amp.is_autocast_available(device.type) or dtype not in supported:
+        names = ", ".join(str(d).replace("torch.", "") for d in supported) or "none"
+        raise ValueError(
+            f"actor_critic_dtype={str(dtype).replace('torch.', '')} cannot autocast the critics on device "
+            f"{device.type!r} (autocast dtypes there: {names}). Use actor_critic_dtype=None."
+        )
+    return dtype
+
+
+def _sum_rightmost(value: Tensor, dims: int) -> Tensor:
+    """Sum the ``dims`` rightmost dimensions of ``value`` (none if ``dims <= 0``)."""
+    return value.reshape(*value.shape[: value.ndim - dims], -1).sum(-1) if dims > 0 else value
+
+
+def _leaf_name(key) -> str:
+    return repr(key if isinstance(key, str) or len(key) != 1 else key[0])
+
+
+def _normal_parts(dist: D.Distribution, leaf: tuple[str, ...] = ()):
     """``(loc, scale, base, transforms)`` of a (transformed) Gaussian, or a TypeError naming it."""
     transforms: list[D.Transform] = []
     base = dist
@@ -32,46 +100,58 @@ def _normal_parts(dist: D.Distribution):
         root = root.base_dist
     if not isinstance(root, D.Normal):
         inner = "" if root is dist else f" (whose base distribution is {type(root).__name__})"
+        where = f"leaf {_leaf_name(leaf)} of the actor's CompositeDistribution" if leaf else "actor's distribution"
         raise TypeError(
-            f"ATQSACLoss cannot reparameterize the actor's distribution {type(dist).__name__}{inner} "
+            f"ATQSACLoss cannot reparameterize the {where}, {type(dist).__name__}{inner}, "
             "at shared normal points: it needs a Gaussian, possibly squashed, i.e. "
             "torch.distributions.Normal, Independent(Normal) (torchrl IndependentNormal), or a "
-            "TransformedDistribution of one (torchrl TanhNormal, any low/high). "
-            "Use estimator='sac' for other distributions."
+            "TransformedDistribution of one (torchrl TanhNormal, any low/high)"
+            + (", in every leaf of a tensordict.nn.CompositeDistribution" if leaf else "")
+            + ". Use estimator='sac' for other distributions."
         )
     return root.loc, root.scale, base, transforms
 
 
-def reparameterize_at(dist: D.Distribution, noise: Tensor, batch_ndim: int) -> tuple[Tensor, Tensor]:
-    """Actions ``a_ij = T(loc_j + scale_j x_i)`` and their log-probabilities at given normals.
+def action_leaves(dist: D.Distribution) -> list[tuple[tuple[str, ...], D.Distribution]]:
+    """The Gaussian leaves of the actor's distribution, in the order the shared points are split in.
 
-    Args:
-        dist: the actor's distribution for a batch of states (a Gaussian or a transformed one).
-        noise: ``[n, d]`` standard normal points shared by every state (``d`` the number of
-            elements of one action).
-        batch_ndim: number of batch dimensions of ``dist`` (those of the states' tensordict).
-
-    Returns:
-        ``(action [n, *batch, *action_shape], log_prob [n, *batch])``. The log-probability is
-        computed from the pre-image (the way ``TanhNormal.rsample_and_log_prob`` does), never by
-        inverting a saturated tanh.
+    A plain (possibly squashed) Gaussian is one leaf with the empty key ``()`` (the action itself).
+    A :class:`tensordict.nn.CompositeDistribution` gives one leaf per component, keyed by the path
+    its sample is written to (relative to the action key), sorted by that path: the first
+    ``numel(leaf 0)`` coordinates of a point go to the first leaf, and so on. A leaf that is not a
+    Normal / IndependentNormal / TanhNormal raises a TypeError naming it.
 
     Examples:
-        >>> from torchrl.modules import TanhNormal
-        >>> dist = TanhNormal(torch.zeros(5, 2), torch.ones(5, 2), low=-3.0, high=3.0)
-        >>> action, log_prob = reparameterize_at(dist, torch.randn(4, 2), batch_ndim=1)
-        >>> action.shape, log_prob.shape, bool(action.abs().max() <= 3)
-        (torch.Size([4, 5, 2]), torch.Size([4, 5]), True)
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import CompositeDistribution
+        >>> from torchrl.modules import IndependentNormal, TanhNormal
+        >>> params = TensorDict({"steer": {"loc": torch.zeros(5, 1), "scale": torch.ones(5, 1)},
+        ...                      "gas": {"loc": torch.zeros(5, 2), "scale": torch.ones(5, 2)}}, [5])
+        >>> dist = CompositeDistribution(params, {"steer": TanhNormal, "gas": IndependentNormal})
+        >>> [key for key, _ in action_leaves(dist)]
+        [('gas',), ('steer',)]
     """
-    loc, scale, base, transforms = _normal_parts(dist)
-    event_shape = loc.shape[batch_ndim:]
-    n = noise.shape[0]
-    if noise.shape[1:].numel() != event_shape.numel():
-        raise ValueError(
-            f"noise has {noise.shape[1:].numel()} dims per point but the actor's actions have "
-            f"shape {tuple(event_shape)}."
+    if isinstance(dist, CompositeDistribution):
+        leaves = sorted(
+            (((key,) if isinstance(key, str) else tuple(key), leaf) for key, leaf in dist.dists.items()),
+            key=lambda item: item[0],
         )
-    x = noise.reshape(n, *([1] * batch_ndim), *event_shape)
+    else:
+        leaves = [((), dist)]
+    for key, leaf in leaves:
+        _normal_parts(leaf, key)
+    return leaves
+
+
+def action_numel(dist: D.Distribution, batch_ndim: int) -> int:
+    """Number of action elements per state: the dimension of the shared normal points."""
+    return sum(_normal_parts(leaf, key)[0].shape[batch_ndim:].numel() for key, leaf in action_leaves(dist))
+
+
+def _reparameterize_leaf(dist: D.Distribution, leaf: tuple[str, ...], x: Tensor, batch_ndim: int):
+    loc, scale, base, transforms = _normal_parts(dist, leaf)
+    event_shape = loc.shape[batch_ndim:]
+    x = x.to(loc.dtype).reshape(x.shape[0], *([1] * batch_ndim), *event_shape)
     pre = loc + scale * x
     log_prob = base.log_prob(pre)
     event_dim = len(dist.event_shape)
@@ -81,10 +161,83 @@ def reparameterize_at(dist: D.Distribution, noise: Tensor, batch_ndim: int) -> t
         y_next = t(y)
         log_prob = log_prob - _sum_rightmost(t.log_abs_det_jacobian(y, y_next), event_dim - t.domain.event_dim)
         y = y_next
-    # a plain Normal actor scores each action element: sum them (SAC needs one log-prob per state)
-    while log_prob.ndim > 1 + batch_ndim:
-        log_prob = log_prob.sum(-1)
-    return y, log_prob
+    # one log-prob per state, as SACLoss aggregates them: a plain Normal scores each element
+    return y, _sum_rightmost(log_prob, log_prob.ndim - 1 - batch_ndim)
+
+
+def reparameterize_leaves_at(
+    dist: D.Distribution, noise: Tensor, batch_ndim: int
+) -> tuple[dict[tuple[str, ...], Tensor], Tensor]:
+    """:func:`reparameterize_at` leaf by leaf: ``({leaf key: action}, log_prob)``.
+
+    ``noise [n, d]`` is split across the :func:`action_leaves` in their order (``d`` the total
+    number of action elements); each leaf's action is ``[n, *batch, *leaf_shape]`` and the
+    log-probability ``[n, *batch]`` is the sum over leaves (each leaf's summed over its elements),
+    which is how SACLoss aggregates a composite log-probability (``compute_rsample_log_prob``
+    under ``set_composite_lp_aggregate(True)``, whatever the global setting).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> from tensordict.nn import CompositeDistribution
+        >>> from torchrl.modules import IndependentNormal, TanhNormal
+        >>> params = TensorDict({"steer": {"loc": torch.zeros(5, 1), "scale": torch.ones(5, 1)},
+        ...                      "gas": {"loc": torch.zeros(5, 2), "scale": torch.ones(5, 2)}}, [5])
+        >>> dist = CompositeDistribution(params, {"steer": TanhNormal, "gas": IndependentNormal})
+        >>> actions, log_prob = reparameterize_leaves_at(dist, torch.randn(4, 3), batch_ndim=1)
+        >>> {key: tuple(a.shape) for key, a in actions.items()}, log_prob.shape
+        ({('gas',): (4, 5, 2), ('steer',): (4, 5, 1)}, torch.Size([4, 5]))
+    """
+    leaves = action_leaves(dist)
+    sizes = [_normal_parts(leaf, key)[0].shape[batch_ndim:].numel() for key, leaf in leaves]
+    n = noise.shape[0]
+    noise = noise.reshape(n, -1)
+    if noise.shape[1] != sum(sizes):
+        shapes = ", ".join(
+            f"{_leaf_name(key) + ': ' if key else ''}{tuple(_normal_parts(leaf, key)[0].shape[batch_ndim:])}"
+            for key, leaf in leaves
+        )
+        raise ValueError(
+            f"noise has {noise.shape[1]} dims per point but the actor's actions have {sum(sizes)} elements "
+            f"(shape {shapes})."
+        )
+    actions, log_prob, start = {}, 0.0, 0
+    for (key, leaf), size in zip(leaves, sizes):
+        actions[key], leaf_log_prob = _reparameterize_leaf(leaf, key, noise[:, start : start + size], batch_ndim)
+        log_prob = log_prob + leaf_log_prob
+        start += size
+    return actions, log_prob
+
+
+def reparameterize_at(
+    dist: D.Distribution, noise: Tensor, batch_ndim: int
+) -> tuple[Tensor | TensorDictBase, Tensor]:
+    """Actions ``a_ij = T(loc_j + scale_j x_i)`` and their log-probabilities at given normals.
+
+    Args:
+        dist: the actor's distribution for a batch of states (a Gaussian or a transformed one,
+            or a :class:`tensordict.nn.CompositeDistribution` of those: see
+            :func:`reparameterize_leaves_at`).
+        noise: ``[n, d]`` standard normal points shared by every state (``d`` the number of
+            elements of one action, all leaves together).
+        batch_ndim: number of batch dimensions of ``dist`` (those of the states' tensordict).
+
+    Returns:
+        ``(action [n, *batch, *action_shape], log_prob [n, *batch])``; for a composite
+        distribution the action is a TensorDict ``[n, *batch]`` keyed like the distribution's
+        samples. The log-probability is computed from the pre-image (the way
+        ``TanhNormal.rsample_and_log_prob`` does), never by inverting a saturated tanh.
+
+    Examples:
+        >>> from torchrl.modules import TanhNormal
+        >>> dist = TanhNormal(torch.zeros(5, 2), torch.ones(5, 2), low=-3.0, high=3.0)
+        >>> action, log_prob = reparameterize_at(dist, torch.randn(4, 2), batch_ndim=1)
+        >>> action.shape, log_prob.shape, bool(action.abs().max() <= 3)
+        (torch.Size([4, 5, 2]), torch.Size([4, 5]), True)
+    """
+    actions, log_prob = reparameterize_leaves_at(dist, noise, batch_ndim)
+    if not isinstance(dist, CompositeDistribution):
+        return actions[()], log_prob
+    return TensorDict(actions, batch_size=log_prob.shape), log_prob
 
 
 class ATQSACLoss(SACLoss):
@@ -125,11 +278,44 @@ class ATQSACLoss(SACLoss):
             loop measured 1.4-2.9x faster at n >= 16 for 2 and for 10 critics
             (``benchmarks/update_cost.py``, docs/RESULTS.md). Either way the points are never
             looped over.
+        actor_critic_dtype (torch.dtype or str, optional): precision of the critic evaluations on
+            the ``[n, N]`` rows of the actor term. ``None`` (default): the critics' own dtype, exact.
+            ``torch.bfloat16`` / ``torch.float16`` (or ``"bfloat16"`` / ``"float16"``): those
+            evaluations run under :func:`torch.autocast` on the critics' device (AMX/AVX512-BF16
+            CPUs, CUDA); the critic loss, the targets and the actor's distribution keep their
+            dtype. How much error this adds against the estimator's own is measured in
+            ``benchmarks/precision_accuracy.py`` (docs/RESULTS.md). A dtype the device cannot
+            autocast to raises a ValueError at the first forward.
+        actor_chunk_rows (int, "auto" or None): evaluate the ``[n, N]`` rows in chunks of about
+            this many rows (whole points, at least one per chunk). Each chunk's critic forward
+            and its gradient with respect to the actions are computed at once and its
+            activations freed, so the memory of the actor term does not grow with ``n`` (only
+            ``min_q`` and ``dQ/da`` are kept, which is all the actor's gradient needs), and on a
+            CPU the rows stay in cache. ``"auto"`` (default): ``AUTO_CHUNK_ROWS_CPU`` rows on the
+            CPU (measured fastest), no chunking on other devices. ``None``: never chunk. When
+            all rows fit in one chunk the critics are called once and differentiated by autograd
+            as in SACLoss (bit-identical to the unchunked loss); chunked, values are the same and
+            gradients agree to rounding.
         **kwargs: every other keyword of :class:`~torchrl.objectives.SACLoss`
             (``num_qvalue_nets``, ``deactivate_vmap``, ``reduction``, ``alpha_init``, ...).
 
-    Outputs, in addition to SACLoss's: ``num_points`` (points evaluated for this actor term),
-    ``base_level`` and ``xi`` (0 for one-level estimators).
+    Outputs: :attr:`out_keys` and the tuple returned by the tensordict-free call
+    ``loss(observation=..., action=..., ...)`` are exactly SACLoss's (``loss_actor``,
+    ``loss_qvalue``, ``loss_alpha``, ``alpha``, ``entropy``, and ``loss_value`` for SAC v1), for
+    every estimator. The TensorDict returned by ``loss(td)`` also holds the diagnostics
+    :attr:`DIAGNOSTIC_KEYS`: ``num_points`` (points evaluated for this actor term),
+    ``base_level`` (the base level actually used: 0 for ``"stochastic_qmc"``) and ``xi`` (0 for
+    one-level estimators); with ``reduction="none"`` they follow ``scalar_output_mode`` like
+    ``alpha``. The sampler keeps them too (``loss.sampler.last_num_evaluated``,
+    ``.effective_base_level``, ``.last_xi``). To get them from the tensordict-free call as well,
+    append them to the out keys: ``loss.out_keys = [*loss.out_keys, *ATQSACLoss.DIAGNOSTIC_KEYS]``.
+
+    Composite actions: an actor whose distribution is a
+    :class:`tensordict.nn.CompositeDistribution` with Normal / IndependentNormal / TanhNormal
+    leaves works with every estimator: one point set of dimension the total number of action
+    elements is shared by all leaves, split in sorted leaf-key order (:func:`action_leaves`), and
+    the log-probabilities are summed over leaves as SACLoss does. Give ``action_spec`` (or
+    ``target_entropy``) as for SACLoss.
 
     Examples:
         >>> import torch
@@ -179,8 +365,12 @@ class ATQSACLoss(SACLoss):
         level_decay: float = 1.0,
         sampler: SobolNormalSampler | None = None,
         actor_critic_call: str = "auto",
+        actor_critic_dtype: torch.dtype | str | None = None,
+        actor_chunk_rows: int | str | None = "auto",
         **kwargs,
     ) -> None:
+        actor_critic_dtype = check_actor_critic_dtype(actor_critic_dtype)
+        actor_chunk_rows = _check_chunk_rows(actor_chunk_rows)
         if actor_critic_call not in ACTOR_CRITIC_CALLS:
             raise ValueError(
                 f"actor_critic_call must be 'auto', 'vmap' or 'loop', got {actor_critic_call!r}."
@@ -202,6 +392,8 @@ class ATQSACLoss(SACLoss):
         super().__init__(actor_network, qvalue_network, value_network, **kwargs)
         self.sampler = sampler
         self._actor_critic_call = "loop" if self.deactivate_vmap else actor_critic_call
+        self.actor_critic_dtype = actor_critic_dtype
+        self.actor_chunk_rows = actor_chunk_rows
 
     #: largest ensemble for which ``actor_critic_call="auto"`` loops over critics on an accelerator
     auto_loop_max_critics = 4
@@ -213,6 +405,13 @@ class ATQSACLoss(SACLoss):
             return self._actor_critic_call
         on_cpu = self.log_alpha.device.type == "cpu"
         return "loop" if on_cpu or self.num_qvalue_nets <= self.auto_loop_max_critics else "vmap"
+
+    @property
+    def resolved_chunk_rows(self) -> int | None:
+        """Rows per chunk of the actor term on the critics' current device (``None``: one chunk)."""
+        if self.actor_chunk_rows == "auto":
+            return AUTO_CHUNK_ROWS_CPU if self.log_alpha.device.type == "cpu" else None
+        return self.actor_chunk_rows
 
     def _make_vmap(self):
         super()._make_vmap()
@@ -226,18 +425,8 @@ class ATQSACLoss(SACLoss):
         """The estimator kind of the actor term (the sampler's)."""
         return self.sampler.estimator
 
-    @property
-    def out_keys(self):
-        if self._out_keys is None:
-            keys = ["loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"]
-            if self._version == 1:
-                keys.append("loss_value")
-            self._out_keys = keys + ["num_points", "base_level", "xi"]
-        return self._out_keys
-
-    @out_keys.setter
-    def out_keys(self, values):
-        self._out_keys = values
+    #: the diagnostics written to ``loss(td)``'s output (not in :attr:`out_keys` unless asked for)
+    DIAGNOSTIC_KEYS = ("num_points", "base_level", "xi")
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -245,7 +434,7 @@ class ATQSACLoss(SACLoss):
         sampler = self.sampler
         stats = {
             "num_points": float(sampler.last_num_evaluated),
-            "base_level": float(sampler.base_level),
+            "base_level": float(sampler.effective_base_level),
             "xi": float(sampler.last_xi or 0),
         }
         device = self.log_alpha.device
@@ -274,12 +463,7 @@ class ATQSACLoss(SACLoss):
         n = noise.shape[0]
         action, log_prob = reparameterize_at(dist, noise, batch_ndim)
 
-        td_q = tensordict.select(*self.qvalue_network.in_keys, strict=False)
-        td_q = td_q.expand(n, *tensordict.shape)
-        td_q.set(self.tensor_keys.action, action)
-        call = self._loop_qnetworkN0 if self.actor_critic_call == "loop" else self._vmap_qnetworkN0
-        td_q = call(td_q, self._cached_detached_qvalue_params)
-        min_q = td_q.get(self.tensor_keys.state_action_value).min(0)[0].squeeze(-1)
+        min_q = self.actor_min_q(tensordict, {self.tensor_keys.action: action})
         if log_prob.shape != min_q.shape:
             raise RuntimeError(f"Losses shape mismatch: {log_prob.shape} and {min_q.shape}")
         w = point_weight.reshape(n, *([1] * batch_ndim))
@@ -287,3 +471,60 @@ class ATQSACLoss(SACLoss):
         weighted_log_prob = (w * log_prob.detach()).sum(0)
         loss_actor = self._reduce_loss(loss_actor, tensordict=tensordict, weights=weights)
         return loss_actor, {"log_prob": weighted_log_prob}
+
+    def actor_min_q(self, tensordict: TensorDictBase, actions: dict) -> Tensor:
+        """``min_k Q_k(s_j, a_ij)`` on the ``[n, *batch]`` rows of the actor term.
+
+        Args:
+            tensordict: the states' tensordict (batch shape ``[*batch]``).
+            actions: ``{action key: tensor [n, *batch, *action_shape]}`` (one entry per action
+                leaf; the critics' other inputs are read from ``tensordict``).
+
+        Returns:
+            ``min_q [n, *batch]`` in the actions' dtype, differentiable with respect to the actions
+            (the critics' parameters are detached, as in SACLoss). Evaluated in chunks of
+            :attr:`resolved_chunk_rows` rows and under ``actor_critic_dtype`` autocast; see the
+            class docstring.
+        """
+        first = next(iter(actions.values()))
+        n, out_dtype = first.shape[0], first.dtype
+        params = self._cached_detached_qvalue_params
+        device = first.device
+        cast = _autocast_dtype(device, self.actor_critic_dtype, next(iter(params.values(True, True))).dtype)
+        call = self._loop_qnetworkN0 if self.actor_critic_call == "loop" else self._vmap_qnetworkN0
+        states = tensordict.select(*self.qvalue_network.in_keys, strict=False)
+        value_key = self.tensor_keys.state_action_value
+
+        def evaluate(chunk: dict) -> Tensor:
+            td_q = states.expand(next(iter(chunk.values())).shape[0], *tensordict.shape)
+            for key, value in chunk.items():
+                td_q.set(key, value)
+            with torch.autocast(device.type, dtype=cast or torch.bfloat16, enabled=cast is not None):
+                td_q = call(td_q, params)
+            return td_q.get(value_key).min(0)[0].squeeze(-1).to(out_dtype)
+
+        chunk_rows = self.resolved_chunk_rows
+        per_chunk = n if chunk_rows is None else max(1, chunk_rows // max(tensordict.numel(), 1))
+        if per_chunk >= n:
+            return evaluate(actions)  # one call, differentiated by autograd like SACLoss
+        need_grad = torch.is_grad_enabled() and any(a.requires_grad for a in actions.values())
+        values, grads = [], {key: [] for key in actions}
+        for start in range(0, n, per_chunk):
+            chunk = {key: a[start:start + per_chunk].detach().requires_grad_(need_grad) for key, a in actions.items()}
+            with torch.enable_grad() if need_grad else torch.no_grad():
+                q = evaluate(chunk)
+                if need_grad:
+                    for key, g in zip(chunk, torch.autograd.grad(q.sum(), list(chunk.values()))):
+                        grads[key].append(g)
+            values.append(q.detach())
+        min_q = torch.cat(values)
+        if not need_grad:
+            return min_q
+        # each row's value depends on its own action only: value + <a - sg(a), dQ/da> has the exact
+        # value and the exact gradient w.r.t. the actions, without keeping the critics' activations
+        batch_ndim = tensordict.ndim
+        for key, a in actions.items():
+            g = torch.cat(grads[key])
+            inner = (a - a.detach()) * g
+            min_q = min_q + (inner.sum(tuple(range(1 + batch_ndim, inner.ndim))) if inner.ndim > 1 + batch_ndim else inner)
+        return min_q
