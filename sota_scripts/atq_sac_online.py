@@ -19,13 +19,11 @@ was running when the run stopped is cut (the env is reset on resume).
 from __future__ import annotations
 
 import json
-import random
 import sys
 import time
 from pathlib import Path
 
 import hydra
-import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
@@ -35,14 +33,13 @@ from torchrl.envs import EnvCreator
 from torchrl.objectives import SoftUpdate
 
 from torchrl_atq import BaseLevelScheduler
-from torchrl_atq.recipes.checkpoint import Checkpointer, CheckpointError, GracefulInterrupt, find_checkpoint
-from torchrl_atq.recipes.config import ADAPTIVE, check_online_config, resolve_device, resume_metadata
+from torchrl_atq.recipes.checkpoint import Checkpointer, GracefulInterrupt
+from torchrl_atq.recipes.config import ADAPTIVE, check_online_config, resume_metadata
 from torchrl_atq.recipes.envs import env_specs, make_env
 from torchrl_atq.recipes.evaluation import evaluate
-from torchrl_atq.recipes.logging import MetricAverager, ProgressBar, log_metrics, make_logger, truncate_csv_logs
+from torchrl_atq.recipes.logging import MetricAverager, ProgressBar, close_logger, log_metrics, make_logger
 from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
-
-EXIT_INTERRUPTED = 75  # EX_TEMPFAIL: stopped early with a checkpoint, resumable
+from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED, RunState, prepare_process, resolve_run_dir
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="online")
@@ -57,16 +54,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     Returns the run summary (also written to ``summary.json``)."""
     # ------------------------------------------------------------------ setup
     check_online_config(cfg)  # every bad value is reported here, before anything is built
-    device = resolve_device(cfg.device)
-    if device.type == "cpu" and cfg.num_threads is not None:
-        torch.set_num_threads(cfg.num_threads)
-    torch.manual_seed(cfg.seed)
-    np.random.seed(cfg.seed)
-    random.seed(cfg.seed)
-
-    resume_from = find_checkpoint(cfg.resume) if cfg.resume else None
-    # a resumed run continues in its own directory (<run>/checkpoints/step_N)
-    run_dir = resume_from.parent.parent if resume_from else Path(run_dir)
+    device = prepare_process(cfg.device, cfg.num_threads, cfg.seed)
+    run_dir, resume_from = resolve_run_dir(cfg.resume, run_dir)  # a resumed run continues in its own dir
     run_dir.mkdir(parents=True, exist_ok=True)
 
     # ------------------------------------------------------------------ env and models
@@ -130,30 +119,13 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     state_objects = {"loss": loss, **optimizers}
     if scheduler is not None:
         state_objects["scheduler"] = scheduler
-    counters = {
-        "frames": 0,
-        "updates": 0,
-        "update_credit": 0.0,
-        "episodes": 0,
-        "elapsed_s": 0.0,
-        "last_eval_frames": 0,
-        "last_ckpt_frames": 0,
-        "last_log_frames": 0,
-        "solved_at_frames": None,
-        "solved_at_s": None,
-        "best_eval": None,
-    }
+    state = RunState(unit="frames")  # frames, updates, episodes, clock, evaluations
     if resume_from is not None:
-        counters.update(checkpointer.load(resume_from, state_objects, buffers={"replay_buffer": replay_buffer}))
-        if counters["frames"] >= cfg.collector.total_frames:
-            raise CheckpointError(
-                f"The checkpoint {str(resume_from)!r} is at {counters['frames']} frames, already >= "
-                f"collector.total_frames={cfg.collector.total_frames}: nothing to resume. Raise "
-                "collector.total_frames to train longer."
-            )
-        print(f"Resumed {resume_from} at {counters['frames']} frames, {counters['updates']} updates, "
+        state.load(checkpointer, resume_from, state_objects, buffers={"replay_buffer": replay_buffer},
+                   total=cfg.collector.total_frames, total_key="collector.total_frames")
+        print(f"Resumed {resume_from} at {state.frames} frames, {state.updates} updates, "
               f"replay buffer {len(replay_buffer)}.")
-    frames_done = counters["frames"]
+    frames_done = state.frames
     # written once the checkpoint (if any) is known to fit, so a refused resume leaves the run's record intact
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
 
@@ -167,8 +139,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         config=OmegaConf.to_container(cfg, resolve=True),
         group=f"{cfg.env.name}-{est.kind}",
     )
-    if resume_from is not None and cfg.logger.backend == "csv":
-        truncate_csv_logs(run_dir / "logs", frames_done)  # rows a killed run wrote after its checkpoint
+    if resume_from is not None:
+        state.discard_after_checkpoint(run_dir)  # log rows and evaluations a killed run wrote after it
 
     # ------------------------------------------------------------------ collector (remaining frames only)
     def env_maker(seed):
@@ -220,26 +192,19 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     bar = ProgressBar(cfg.collector.total_frames, initial=frames_done, disable=not cfg.progress_bar)
     latest_return = scheduler.last_return if scheduler is not None else None
     t_interval, frames_interval, updates_interval = time.perf_counter(), 0, 0
-    t_start = time.perf_counter() - counters["elapsed_s"]
+    state.start_clock()
 
     def save_checkpoint():
-        counters["elapsed_s"] = time.perf_counter() - t_start
-        counters["last_ckpt_frames"] = counters["frames"]
-        return checkpointer.save(counters["frames"], state_objects, buffers={"replay_buffer": replay_buffer},
-                                 counters=counters)
+        return state.save(checkpointer, state_objects, buffers={"replay_buffer": replay_buffer})
 
     def run_eval():
         out = evaluate(eval_env, actor, num_episodes=cfg.eval.episodes, max_steps=cfg.collector.max_episode_steps)
-        counters["last_eval_frames"] = counters["frames"]
-        elapsed = time.perf_counter() - t_start
-        best = counters["best_eval"]
-        counters["best_eval"] = out["return"] if best is None else max(best, out["return"])
-        solved = cfg.env.solved_return
-        if solved is not None and counters["solved_at_frames"] is None and out["return"] >= solved:
-            counters["solved_at_frames"], counters["solved_at_s"] = counters["frames"], elapsed
+        state.record_eval({"return": out["return"], "return_std": out["return_std"], "length": out["length"]},
+                          solved_return=cfg.env.solved_return, path=run_dir / "evaluations.jsonl")
+        elapsed = state.elapsed()
         log_metrics(logger, {"eval/return": out["return"], "eval/return_std": out["return_std"],
-                             "eval/episode_length": out["length"], "time/elapsed_s": elapsed}, counters["frames"])
-        bar.write(f"[eval] frames={counters['frames']} return={out['return']:.1f} +- {out['return_std']:.1f} "
+                             "eval/episode_length": out["length"], "time/elapsed_s": elapsed}, state.frames)
+        bar.write(f"[eval] frames={state.frames} return={out['return']:.1f} +- {out['return_std']:.1f} "
                   f"length={out['length']:.0f} elapsed={elapsed:.0f}s")
         return out
 
@@ -248,7 +213,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         for batch in collector:
             # --- store the batch, feed the base-level scheduler with its finished episodes (eq. 11)
             n_frames = batch.numel()
-            counters["frames"] += n_frames
+            state.frames += n_frames
             frames_interval += n_frames
             if scheduler is not None:
                 scheduler.update(batch)
@@ -256,47 +221,47 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             if done.any():
                 returns = batch["next", "episode_reward"].squeeze(-1)[done]
                 latest_return = float(returns[-1])
-                counters["episodes"] += int(done.sum())
+                state.episodes += int(done.sum())
                 averages.add_many("train/episode_reward", returns.tolist())
                 averages.add_many("train/episode_length", batch["next", "step_count"].squeeze(-1)[done].float().tolist())
             replay_buffer.extend(batch.reshape(-1))
 
             # --- gradient updates (utd_ratio per frame, fractional credit carried over)
-            if counters["frames"] >= cfg.collector.init_random_frames:
-                counters["update_credit"] += n_frames * cfg.optim.utd_ratio
-                n_updates = int(counters["update_credit"])
-                counters["update_credit"] -= n_updates
+            if state.frames >= cfg.collector.init_random_frames:
+                state.update_credit += n_frames * cfg.optim.utd_ratio
+                n_updates = int(state.update_credit)
+                state.update_credit -= n_updates
                 for i in range(n_updates):
                     if stop.requested:  # stop between updates; the rest is done after a resume
-                        counters["update_credit"] += n_updates - i
+                        state.update_credit += n_updates - i
                         n_updates = i
                         break
                     loss_td = update(replay_buffer.sample().to(device))
                     averages.add_td(loss_td, ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy",
                                               "num_points", "xi"), prefix="train/")
                     averages.add("train/points_drawn", sampler.last_num_points)
-                counters["updates"] += n_updates
+                state.updates += n_updates
                 updates_interval += n_updates
                 collector.update_policy_weights_()
 
             # --- logging
-            frames = counters["frames"]
-            if (frames - counters["last_log_frames"] >= cfg.logger.log_interval_frames
+            frames = state.frames
+            if (state.due(state.last_log, cfg.logger.log_interval_frames)
                     or frames >= cfg.collector.total_frames or stop.requested):
                 dt = max(time.perf_counter() - t_interval, 1e-9)
                 metrics = averages.pop_means()
                 metrics.update({
                     "train/frames_per_s": frames_interval / dt,
                     "train/updates_per_s": updates_interval / dt,
-                    "train/updates": counters["updates"],
+                    "train/updates": state.updates,
                     "train/cum_points": sampler.total_evaluated,
-                    "train/episodes": counters["episodes"],
-                    "time/elapsed_s": time.perf_counter() - t_start,
+                    "train/episodes": state.episodes,
+                    "time/elapsed_s": state.elapsed(),
                 })
                 if est.kind != "sac":
                     metrics["train/base_level"] = 0 if est.kind == "stochastic_qmc" else sampler.base_level
                 log_metrics(logger, metrics, frames)
-                counters["last_log_frames"] = frames
+                state.last_log = frames
                 t_interval, frames_interval, updates_interval = time.perf_counter(), 0, 0
                 if not cfg.progress_bar:
                     shown_b = None if est.kind == "sac" else metrics.get("train/base_level")
@@ -310,14 +275,13 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             if stop.requested:
                 interrupted = stop.signal_name
                 break
-            if cfg.eval.interval_frames and frames - counters["last_eval_frames"] >= cfg.eval.interval_frames:
+            if state.due(state.last_eval, cfg.eval.interval_frames):
                 run_eval()
-            if (cfg.checkpoint.interval_frames and frames < cfg.collector.total_frames
-                    and frames - counters["last_ckpt_frames"] >= cfg.checkpoint.interval_frames):
+            if frames < cfg.collector.total_frames and state.due(state.last_ckpt, cfg.checkpoint.interval_frames):
                 save_checkpoint()
 
         # ------------------------------------------------------------------ wrap up
-        if interrupted is None and counters["last_eval_frames"] != counters["frames"]:
+        if interrupted is None and state.last_eval != state.frames:
             run_eval()
         path = save_checkpoint()
     bar.close()
@@ -332,17 +296,25 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         "mean_points_per_update": sampler.total_evaluated / max(sampler.num_draws, 1),
         "checkpoint": str(path),
         "run_dir": str(run_dir),
-        **{k: v for k, v in counters.items() if not k.startswith("last_")},
+        "interrupted": interrupted,
+        "frames": state.frames,
+        "updates": state.updates,
+        "episodes": state.episodes,
+        "update_credit": state.update_credit,
+        "elapsed_s": state.elapsed(),
+        **state.session(),
+        "best_eval": state.best_eval,
+        "solved_at_frames": state.solved_at,
+        "solved_at_s": state.solved_at_s,
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
-    if logger is not None and hasattr(logger, "experiment") and hasattr(logger.experiment, "close"):
-        logger.experiment.close()
+    close_logger(logger)
     if interrupted is not None:
-        print(f"Stopped by {interrupted} at {counters['frames']} frames; checkpoint {path}. "
+        print(f"Stopped by {interrupted} at {state.frames} frames; checkpoint {path}. "
               f"Continue with: resume={run_dir}", flush=True)
     else:
-        print(f"Done: {counters['frames']} frames, {counters['updates']} updates, best eval {counters['best_eval']}, "
-              f"solved at {counters['solved_at_frames']} frames. Run dir: {run_dir}", flush=True)
+        print(f"Done: {state.frames} frames, {state.updates} updates, best eval {state.best_eval}, "
+              f"solved at {state.solved_at} frames. Run dir: {run_dir}", flush=True)
     return summary
 
 

@@ -3,17 +3,25 @@
     python sota_scripts/plot.py RUN_OR_SWEEP_DIR [...] --out figures/ [--solved 1000]
 
 Every directory given is searched (recursively) for runs: folders holding ``config.yaml`` and
-``logs/scalars/*.csv`` as written by ``atq_sac_online.py`` (and the offline recipe). Runs are
-grouped by (env, estimator[, label]) and seeds are aggregated. Writes:
+``logs/scalars/*.csv`` as written by ``atq_sac_online.py`` and ``atq_sac_offline.py``.
 
-``--max-frames N`` drops what was logged after N frames (to compare runs of different lengths).
+Grouping: runs are grouped by every setting of their ``config.yaml`` that differs between the
+runs given (the estimator, a dataset, its fraction, a network size...), except the seed and the
+keys that do not change what is trained (those a resumed run may change: ``eval.*``, ``logger.*``,
+``checkpoint.*``, ``device``, run lengths...). The seeds of a group are aggregated; two runs of a
+group with the same seed are refused (one seed would count twice). ``--label-key K`` (repeatable)
+groups by ``estimator.kind`` and K only, and warns when the runs of a group differ in more.
 
-* ``returns.png``: ``--metric`` (default ``eval/return``) vs frames, one panel per env, mean over
-  seeds with a min-max band (the paper's Fig. 2 style);
-* ``points.png``: points evaluated per actor update vs frames (Fig. 4d / Fig. 6 style);
-* ``summary.md`` / ``summary.csv``: per group, the final and best return (mean, min, max over
-  seeds), mean points per update, and with ``--solved`` the frames and wall time at which each
-  seed first reached that return. The table is also printed.
+The x axis is the run's own unit: collected frames for online runs, gradient updates for offline
+runs (one panel per env and unit). ``--max-steps N`` (alias ``--max-frames``) drops what was
+logged after step N, to compare runs of different lengths. Writes:
+
+* ``returns.png``: ``--metric`` (default ``eval/return``) vs steps, mean over seeds with a
+  min-max band (the paper's Fig. 2 style); a group whose runs logged one point is drawn as markers;
+* ``points.png``: points evaluated per actor update (Fig. 4d / Fig. 6 style);
+* ``summary.md`` / ``summary.csv``: per group, the final and best value (mean, min, max over
+  seeds), mean points per update, with ``--solved`` the step and wall time at which each seed first
+  reached that value, the unit and the settings that set the group apart. The table is also printed.
 """
 from __future__ import annotations
 
@@ -26,7 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
+from torchrl_atq.recipes.config import RESUMABLE_CHANGES
 from torchrl_atq.recipes.logging import read_scalars, scalar_file_name
+
+#: config keys that never separate groups: the seed (aggregated) and what does not change training
+NOT_SETTINGS = ("seed", "hydra", "optim.num_updates", *RESUMABLE_CHANGES)
+METHOD_KEY = "estimator.kind"
 
 
 def find_runs(paths: list[str]) -> list[Path]:
@@ -46,25 +59,91 @@ def find_runs(paths: list[str]) -> list[Path]:
     return runs
 
 
-def load_run(run: Path, label_key: str | None) -> dict:
+def _flatten(node, prefix=""):
+    out = {}
+    for key, value in node.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def _is_setting(key: str) -> bool:
+    return not any(key == k or key.startswith(k + ".") for k in NOT_SETTINGS)
+
+
+def load_run(run: Path) -> dict:
+    """A run's env, unit (``frames`` online, ``updates`` offline), seed, flat config and scalars."""
     from omegaconf import OmegaConf
 
-    cfg = OmegaConf.load(run / "config.yaml")
-    env = OmegaConf.select(cfg, "env.name") or OmegaConf.select(cfg, "dataset.name") or "?"
-    method = OmegaConf.select(cfg, "estimator.kind") or "?"
-    if label_key:
-        method = f"{method} {label_key}={OmegaConf.select(cfg, label_key)}"
+    flat = _flatten(OmegaConf.to_container(OmegaConf.load(run / "config.yaml"), resolve=False))
     return {
         "dir": run,
-        "env": str(env),
-        "method": str(method),
-        "seed": OmegaConf.select(cfg, "seed"),
+        "env": str(flat.get("env.name") or flat.get("dataset.name") or "?"),
+        "unit": "frames" if any(k.startswith("collector.") for k in flat) else "updates",
+        "method": str(flat.get(METHOD_KEY, "?")),
+        "seed": flat.get("seed"),
+        "config": flat,
         "scalars": read_scalars(run / "logs"),
     }
 
 
+def group_runs(runs: list[dict], label_keys: list[str] | None = None) -> dict:
+    """``{(env, unit, method, settings): [runs]}``; ``settings`` is a tuple of ``(key, value)``.
+
+    Without ``label_keys``: every setting whose value differs between ``runs``; with them, those
+    keys only (a warning lists what else differs inside a group). Refuses duplicate seeds.
+    """
+    if label_keys:
+        keys = [k for k in label_keys if k != METHOD_KEY]
+    else:
+        names = sorted({k for r in runs for k in r["config"] if _is_setting(k)})
+        keys = [k for k in names if len({repr(r["config"].get(k)) for r in runs}) > 1]
+    keys = [k for k in keys if k not in (METHOD_KEY, "env.name")]
+    groups = defaultdict(list)
+    for r in runs:
+        settings = tuple((k, r["config"].get(k)) for k in keys)
+        groups[(r["env"], r["unit"], r["method"], settings)].append(r)
+    for key, members in groups.items():
+        label = describe(key)
+        by_seed = defaultdict(list)
+        for r in members:
+            by_seed[r["seed"]].append(r)
+        for seed, same in by_seed.items():
+            if len(same) > 1:
+                raise SystemExit(
+                    f"plot.py: {len(same)} runs of the group {label} have seed {seed}: "
+                    f"{', '.join(str(r['dir']) for r in same)}. A group averages seeds, so one seed would count "
+                    f"twice. Pass one of them, or split the group with --label-key KEY; they differ in: "
+                    f"{', '.join(_differing(same, settings_only=False)) or 'nothing (the same run twice?)'}."
+                )
+        if label_keys:
+            extra = _differing(members, settings_only=True)
+            if extra:
+                print(f"plot.py: warning: the runs of {label} also differ in {', '.join(extra)} "
+                      "(grouped by --label-key only).", file=sys.stderr)
+    return dict(groups)
+
+
+def _differing(runs: list[dict], settings_only: bool) -> list[str]:
+    names = sorted({k for r in runs for k in r["config"]})
+    return [k for k in names if k != "seed" and (not settings_only or _is_setting(k))
+            and k not in (METHOD_KEY, "env.name") and len({repr(r["config"].get(k)) for r in runs}) > 1]
+
+
+def settings_label(settings) -> str:
+    return ", ".join(f"{k}={v}" for k, v in settings)
+
+
+def describe(key) -> str:
+    env, unit, method, settings = key
+    extra = settings_label(settings)
+    return f"({env}, {method}{', ' + extra if extra else ''})"
+
+
 def band(series: list[list[tuple[int, float]]]):
-    """Common frames grid (the union), and mean / min / max over runs (each interpolated; no
+    """Common steps grid (the union), and mean / min / max over runs (each interpolated; no
     extrapolation past a run's last step)."""
     grid = np.array(sorted({s for run in series for s, _ in run}), dtype=float)
     stack = []
@@ -75,45 +154,53 @@ def band(series: list[list[tuple[int, float]]]):
         yi[(grid < x[0]) | (grid > x[-1])] = np.nan
         stack.append(yi)
     stack = np.array(stack)
-    with np.errstate(all="ignore"):
-        import warnings
+    import warnings
 
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            return grid, np.nanmean(stack, 0), np.nanmin(stack, 0), np.nanmax(stack, 0)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return grid, np.nanmean(stack, 0), np.nanmin(stack, 0), np.nanmax(stack, 0)
 
 
-def plot_metric(groups, metric: str, out: Path, ylabel: str, title: str) -> bool:
+def plot_metric(groups, metric: str, out: Path, ylabel: str, title: str) -> list[dict]:
+    """One panel per (env, unit); returns what each panel shows (title, x label, and per curve its
+    label and marker), empty when nothing was drawn (then no file is written)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     key = scalar_file_name(metric)
-    envs = sorted({env for env, _ in groups})
-    if not envs:  # e.g. only SAC runs: no points-per-update figure
-        return False
-    fig, axes = plt.subplots(1, len(envs), figsize=(5.2 * len(envs), 3.8), squeeze=False)
+    panels = sorted({(env, unit) for env, unit, _, _ in groups})
+    if not panels:  # e.g. only SAC runs: no points-per-update figure
+        return []
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 3.8), squeeze=False)
     drew = False
-    for ax, env in zip(axes[0], envs):
-        for (e, method), runs in sorted(groups.items()):
+    shown = []
+    for ax, (env, unit) in zip(axes[0], panels):
+        for (e, u, method, settings), runs in sorted(groups.items(), key=lambda kv: repr(kv[0])):
             series = [r["scalars"][key] for r in runs if r["scalars"].get(key)]
-            if e != env or not series:
+            if (e, u) != (env, unit) or not series:
                 continue
             x, mean, lo, hi = band(series)
-            (line,) = ax.plot(x, mean, label=f"{method} ({len(series)} seeds)")
+            marker = "o" if min(len(s) for s in series) == 1 else None  # one point: no line to draw
+            extra = settings_label(settings)
+            (line,) = ax.plot(x, mean, marker=marker,
+                              label=f"{method}{' ' + extra if extra else ''} ({len(series)} seeds)")
             ax.fill_between(x, lo, hi, alpha=0.2, color=line.get_color())
             drew = True
         ax.set_title(f"{env}: {title}")
-        ax.set_xlabel("frames")
+        ax.set_xlabel(unit)
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        if ax.lines:
+            ax.legend(fontsize=8)
+        shown.append({"title": ax.get_title(), "xlabel": ax.get_xlabel(),
+                      "curves": [(ln.get_label(), ln.get_marker()) for ln in ax.lines]})
     fig.tight_layout()
     if drew:
         fig.savefig(out, dpi=110)
     plt.close(fig)
-    return drew
+    return shown if drew else []
 
 
 def first_reach(series, threshold):
@@ -133,7 +220,7 @@ def value_at(series, step):
 def summarize(groups, metric: str, solved: float | None) -> list[dict]:
     key = scalar_file_name(metric)
     rows = []
-    for (env, method), runs in sorted(groups.items()):
+    for (env, unit, method, settings), runs in sorted(groups.items(), key=lambda kv: repr(kv[0])):
         finals, bests, points, drawn, reach, reach_s = [], [], [], [], [], []
         for r in runs:
             s = r["scalars"]
@@ -159,12 +246,14 @@ def summarize(groups, metric: str, solved: float | None) -> list[dict]:
         rows.append({
             "env": env,
             "method": method,
+            "unit": unit,
+            "settings": settings_label(settings),
             "seeds": len(runs),
             "final": finals,
             "best": bests,
             "points_per_update": float(np.mean(points)) if points else None,
             "points_drawn": float(np.mean(drawn)) if drawn else None,
-            "solved_frames": reach,
+            "solved_steps": reach,
             "solved_seconds": reach_s,
         })
     return rows
@@ -187,7 +276,8 @@ def write_summary(rows, out: Path, metric: str, solved) -> str:
     head = ["env", "method", "seeds", f"final {metric} mean [min, max]", f"best {metric} mean [min, max]",
             "points / update (evaluated)", "points / update (drawn)"]
     if solved is not None:
-        head += [f"frames to {metric} >= {solved:g} (per seed)", "wall s to reach (per seed)"]
+        head += [f"steps to {metric} >= {solved:g} (per seed)", "wall s to reach (per seed)"]
+    head += ["unit", "settings"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     with open(out / "summary.csv", "w", newline="") as f:
         w = csv.writer(f)
@@ -197,7 +287,8 @@ def write_summary(rows, out: Path, metric: str, solved) -> str:
                      "-" if r["points_per_update"] is None else f"{r['points_per_update']:.2f}",
                      "-" if r["points_drawn"] is None else f"{r['points_drawn']:.2f}"]
             if solved is not None:
-                cells += [_fmt_reach(r["solved_frames"]), _fmt_reach(r["solved_seconds"])]
+                cells += [_fmt_reach(r["solved_steps"]), _fmt_reach(r["solved_seconds"])]
+            cells += [r["unit"], r["settings"] or "-"]
             w.writerow(cells)
             lines.append("| " + " | ".join(cells) + " |")
     text = "\n".join(lines) + "\n"
@@ -210,23 +301,29 @@ def main(argv=None) -> int:
     parser.add_argument("runs", nargs="+", help="run directories, or directories containing runs (searched recursively)")
     parser.add_argument("--out", required=True, help="output directory for the PNGs and the summary")
     parser.add_argument("--metric", default="eval/return", help="return metric to plot (default eval/return; "
-                        "e.g. train/episode_reward)")
-    parser.add_argument("--solved", type=float, default=None, help="report frames/time to first reach this return")
-    parser.add_argument("--label-key", default=None, help="extra config key to split methods by (e.g. estimator.base_level)")
+                        "e.g. train/episode_reward, eval/normalized_score)")
+    parser.add_argument("--solved", type=float, default=None, help="report steps/time to first reach this value")
+    parser.add_argument("--label-key", action="append", default=None,
+                        help="group by estimator.kind and this config key only (repeatable, e.g. dataset.fraction); "
+                        "default: by every setting that differs between the runs")
     parser.add_argument("--title", default="", help="suffix of the panel titles")
-    parser.add_argument("--max-frames", type=int, default=None,
-                        help="ignore what was logged after this many frames (compare runs of different lengths)")
+    parser.add_argument("--max-steps", "--max-frames", dest="max_steps", type=int, default=None,
+                        help="ignore what was logged after this step (frames online, updates offline)")
     args = parser.parse_args(argv)
     if args.solved is not None and not math.isfinite(args.solved):
         parser.error(f"--solved must be a finite number, got {args.solved}.")
 
-    runs = [load_run(r, args.label_key) for r in find_runs(args.runs)]
-    if args.max_frames is not None:
+    runs = [load_run(r) for r in find_runs(args.runs)]
+    if args.max_steps is not None:
         for r in runs:
-            r["scalars"] = {k: [(f, v) for f, v in rows if f <= args.max_frames] for k, rows in r["scalars"].items()}
-    groups = defaultdict(list)
-    for r in runs:
-        groups[(r["env"], r["method"])].append(r)
+            r["scalars"] = {k: [(f, v) for f, v in rows if f <= args.max_steps] for k, rows in r["scalars"].items()}
+    if args.label_key:
+        known = {k for r in runs for k in r["config"]}
+        unknown = [k for k in args.label_key if k not in known]
+        if unknown:
+            raise SystemExit(f"plot.py: --label-key {', '.join(unknown)} is in no run's config.yaml; keys: "
+                             f"{', '.join(sorted(k for k in known if _is_setting(k)))}.")
+    groups = group_runs(runs, args.label_key)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     metric_key = scalar_file_name(args.metric)
@@ -235,7 +332,7 @@ def main(argv=None) -> int:
         raise SystemExit(f"plot.py: no run logged {args.metric!r} ({metric_key}.csv); logged metrics: {have}.")
     plot_metric(groups, args.metric, out / "returns.png", args.metric, f"{args.metric} {args.title}".strip())
     has_points = plot_metric(
-        {k: v for k, v in groups.items() if k[1].split()[0] != "sac"},
+        {k: v for k, v in groups.items() if k[2] != "sac"},
         "train/num_points", out / "points.png", "points evaluated per update", f"points per update {args.title}".strip(),
     )
     rows = summarize(groups, args.metric, args.solved)

@@ -131,3 +131,75 @@ def test_truncate_csv_logs(tmp_path):
     (scalars / "a.csv").write_text("100,1.0\n200,2.0\n300,3.0\n")
     assert truncate_csv_logs(tmp_path, 200) == 1
     assert read_scalars(tmp_path) == {"a": [(100, 1.0), (200, 2.0)]}
+
+
+# ---------------------------------------------------------------------------------------- RunState
+from torchrl_atq.recipes.run_state import RunState, prepare_process, resolve_run_dir  # noqa: E402
+
+
+def test_run_state_roundtrip_through_a_checkpoint(tmp_path):
+    net = torch.nn.Linear(1, 1)
+    state = RunState(unit="frames")
+    state.start_clock()
+    state.frames, state.updates, state.episodes, state.update_credit = 300, 250, 4, 0.5
+    state.record_eval({"return": 12.0}, solved_return=10.0, path=tmp_path / "evaluations.jsonl")
+    path = state.save(Checkpointer(tmp_path / "checkpoints"), {"net": net})
+    assert state.last_ckpt == 300 and read_manifest_counters(path)["frames"] == 300
+    back = RunState(unit="frames")
+    back.load(Checkpointer(tmp_path / "checkpoints"), path, {"net": net}, total=400, total_key="collector.total_frames")
+    saved = read_manifest_counters(path)
+    assert back.state_dict() == saved and saved["version"] == 1 and saved["unit"] == "frames"
+    assert (back.solved_at, back.best_eval, back.evaluations) == (300, 12.0, [{"return": 12.0, "frames": 300}])
+    back.start_clock()
+    assert back.elapsed() >= saved["elapsed_s"] > 0  # the wall clock continues across sessions
+    with pytest.raises(CheckpointError, match=r"is at 300 frames, already >= collector.total_frames=300: the run is finished"):
+        RunState(unit="frames").load(Checkpointer(tmp_path / "checkpoints"), path, {"net": net}, total=300,
+                                     total_key="collector.total_frames")
+    with pytest.raises(CheckpointError, match="it counts 'frames', this run counts 'updates'"):
+        RunState(unit="updates").load(Checkpointer(tmp_path / "checkpoints"), path, {"net": net}, total=10**6,
+                                      total_key="optim.num_updates")
+
+
+def read_manifest_counters(path):
+    import json
+
+    return json.loads((path / "manifest.json").read_text())["counters"]
+
+
+def test_run_state_reads_old_online_counters_and_refuses_old_offline_ones(tmp_path):
+    net = torch.nn.Linear(1, 1)
+    old_online = {"frames": 200, "updates": 150, "update_credit": 0.0, "episodes": 3, "elapsed_s": 9.5,
+                  "last_eval_frames": 200, "last_ckpt_frames": 200, "last_log_frames": 200,
+                  "solved_at_frames": None, "solved_at_s": None, "best_eval": 7.0}
+    path = Checkpointer(tmp_path / "a").save(200, {"net": net}, counters=old_online)
+    state = RunState(unit="frames")
+    state.load(Checkpointer(tmp_path / "a"), path, {"net": net}, total=400, total_key="collector.total_frames")
+    assert (state.frames, state.updates, state.last_eval, state.best_eval, state.elapsed_s) == (200, 150, 200, 7.0, 9.5)
+    assert state.evaluations == []
+    path = Checkpointer(tmp_path / "b").save(10, {"net": net}, counters={"updates": 10})  # offline, before RunState
+    with pytest.raises(CheckpointError, match="cannot be resumed: its counters \\['updates'\\] come from a recipe "
+                                              "version before RunState"):
+        RunState(unit="updates").load(Checkpointer(tmp_path / "b"), path, {"net": net}, total=20,
+                                      total_key="optim.num_updates")
+
+
+def test_discard_after_checkpoint_drops_what_a_killed_run_wrote_later(tmp_path):
+    (tmp_path / "logs" / "scalars").mkdir(parents=True)
+    (tmp_path / "logs" / "scalars" / "eval_return.csv").write_text("10,1.0\n20,2.0\n")
+    (tmp_path / "evaluations.jsonl").write_text('{"return": 1.0, "updates": 10}\n{"return": 2.0, "updates": 20}\n')
+    state = RunState(unit="updates", updates=10, evaluations=[{"return": 1.0, "updates": 10}])
+    state.discard_after_checkpoint(tmp_path)
+    assert read_scalars(tmp_path / "logs") == {"eval_return": [(10, 1.0)]}
+    assert (tmp_path / "evaluations.jsonl").read_text() == '{"return": 1.0, "updates": 10}\n'
+
+
+def test_resolve_run_dir_and_prepare_process(tmp_path):
+    path = Checkpointer(tmp_path / "run" / "checkpoints").save(5, {"net": torch.nn.Linear(1, 1)})
+    for resume in (tmp_path / "run", tmp_path / "run" / "checkpoints", path):
+        assert resolve_run_dir(resume, tmp_path / "new") == (tmp_path / "run", path)
+    assert resolve_run_dir(None, tmp_path / "new") == (tmp_path / "new", None)
+    draws = []
+    for _ in range(2):
+        assert prepare_process("cpu", None, 3) == torch.device("cpu")
+        draws.append((random.random(), float(np.random.rand()), float(torch.rand(1))))
+    assert draws[0] == draws[1]  # python, numpy and torch are all seeded

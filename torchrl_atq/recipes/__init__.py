@@ -8,7 +8,9 @@ One job per module:
 * :mod:`~torchrl_atq.recipes.evaluation`: deterministic evaluation rollouts.
 * :mod:`~torchrl_atq.recipes.checkpoint`: atomic checkpoints of anything with a state, resume,
   SIGTERM / Ctrl-C handling.
-* :mod:`~torchrl_atq.recipes.logging`: TorchRL loggers and the progress bar.
+* :mod:`~torchrl_atq.recipes.logging`: TorchRL loggers, metric averages and the progress bar.
+* :mod:`~torchrl_atq.recipes.run_state`: a run's counters, clock and evaluations (checkpointed),
+  seeding, the run directory and the exit status, shared by the online and offline scripts.
 
 The core modules (``torchrl_atq.qmc`` ... ``torchrl_atq.loss``) never import from here.
 """

@@ -19,7 +19,8 @@ from pathlib import Path
 
 from torchrl.record.loggers import Logger, get_logger
 
-__all__ = ["make_logger", "log_metrics", "truncate_csv_logs", "read_scalars", "ProgressBar", "scalar_file_name"]
+__all__ = ["make_logger", "log_metrics", "close_logger", "truncate_csv_logs", "read_scalars", "ProgressBar",
+           "MetricAverager", "scalar_file_name"]
 
 
 def scalar_file_name(name: str) -> str:
@@ -71,6 +72,13 @@ def log_metrics(logger: Logger | None, metrics: Mapping[str, float | None], step
             logger.log_scalar(scalar_file_name(name), value, step=step)
 
 
+def close_logger(logger: Logger | None) -> None:
+    """Close the logger's experiment if it has one to close (wandb runs, tensorboard writers)."""
+    experiment = getattr(logger, "experiment", None)
+    if experiment is not None and hasattr(experiment, "close"):
+        experiment.close()
+
+
 def truncate_csv_logs(log_dir: str | os.PathLike, max_step: int) -> int:
     """Drop the CSV rows logged after ``max_step`` (what a killed run wrote after its last
     checkpoint), so a resumed run does not log those steps twice. Returns the rows removed."""
@@ -103,27 +111,28 @@ def read_scalars(log_dir: str | os.PathLike) -> dict[str, list[tuple[int, float]
 
 
 class ProgressBar:
-    """A tqdm bar over frames showing the latest return, base level and points per update.
+    """A tqdm bar over the run's steps (``unit``: ``"frame"`` online, ``"update"`` offline) showing
+    the latest return, base level and points per update.
 
     Examples:
-        >>> bar = ProgressBar(total=1000, initial=0, disable=True)
+        >>> bar = ProgressBar(total=1000, initial=0, disable=True, unit="update")
         >>> bar.update(100, {"return": 12.0, "b": 3, "points": 16.0})
         >>> bar.close()
     """
 
-    def __init__(self, total: int, initial: int = 0, disable: bool = False) -> None:
+    def __init__(self, total: int, initial: int = 0, disable: bool = False, unit: str = "frame") -> None:
         import tqdm
 
-        self._bar = tqdm.tqdm(total=total, initial=initial, unit="frame", disable=disable, dynamic_ncols=True)
+        self._bar = tqdm.tqdm(total=total, initial=initial, unit=unit, disable=disable, dynamic_ncols=True)
 
-    def update(self, frames: int, postfix: Mapping[str, float | None]) -> None:
+    def update(self, steps: int, postfix: Mapping[str, float | None]) -> None:
         shown = {}
         for k, v in postfix.items():
             if v is None:
                 continue
             shown[k] = f"{v:.4g}" if isinstance(v, float) else v
         self._bar.set_postfix(shown, refresh=False)
-        self._bar.update(frames)
+        self._bar.update(steps)
 
     def write(self, message: str) -> None:
         self._bar.write(message)
