@@ -37,7 +37,8 @@ def test_shapes_and_backward(estimator, low_high):
     for key in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy", "num_points", "base_level", "xi"):
         assert out[key].shape == () and torch.isfinite(out[key])
     assert int(out["num_points"]) == loss.sampler.last_num_evaluated
-    assert int(out["base_level"]) == 2
+    # the base level actually used: stochastic_qmc ignores the sampler's nominal b = 2
+    assert int(out["base_level"]) == (0 if estimator == "stochastic_qmc" else 2)
     (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
     actor_grads = [p.grad for p in loss.actor_network_params.values(True, True) if p.requires_grad]
     assert all(g is not None and torch.isfinite(g).all() for g in actor_grads)
@@ -309,3 +310,54 @@ def test_bad_arguments(actor, qvalue):
     loss = ATQSACLoss(actor, qvalue, sampler=SobolNormalSampler(dim=5, max_level=4))
     with pytest.raises(ValueError, match="built for dim=5"):
         loss(make_batch())
+
+
+def _composite_dist(batch=5, leaf_classes=None):
+    from tensordict import TensorDict
+    from tensordict.nn import CompositeDistribution
+    from torchrl.modules import IndependentNormal, TanhNormal
+
+    g = torch.Generator().manual_seed(0)
+    params = TensorDict({
+        "steer": {"loc": torch.randn(batch, 1, generator=g), "scale": torch.rand(batch, 1, generator=g) + 0.2},
+        ("gas", "pedal"): {"loc": torch.randn(batch, 2, generator=g), "scale": torch.rand(batch, 2, generator=g) + 0.2},
+        "brake": {"loc": torch.randn(batch, 3, generator=g), "scale": torch.rand(batch, 3, generator=g) + 0.2},
+    }, [batch])
+    classes = {"steer": TanhNormal, ("gas", "pedal"): IndependentNormal, "brake": torch.distributions.Normal}
+    classes.update(leaf_classes or {})
+    return CompositeDistribution(params, classes)
+
+
+def test_composite_points_split_in_sorted_leaf_order():
+    from tensordict.nn import set_composite_lp_aggregate
+
+    from torchrl_atq.loss import action_leaves, action_numel, reparameterize_at, reparameterize_leaves_at
+
+    dist = _composite_dist()
+    assert [key for key, _ in action_leaves(dist)] == [("brake",), ("gas", "pedal"), ("steer",)]
+    assert action_numel(dist, 1) == 6
+    noise = torch.randn(4, 6)
+    actions, log_prob = reparameterize_leaves_at(dist, noise, 1)
+    columns = {("brake",): slice(0, 3), ("gas", "pedal"): slice(3, 5), ("steer",): slice(5, 6)}
+    expected_lp = 0.0
+    for key, leaf in action_leaves(dist):
+        alone, lp = reparameterize_at(leaf, noise[:, columns[key]], 1)
+        assert torch.equal(actions[key], alone), key
+        expected_lp = expected_lp + lp
+    assert torch.equal(log_prob, expected_lp) and log_prob.shape == (4, 5)
+    # and that sum is the composite log-prob the way SACLoss aggregates it (leaves and elements summed)
+    td, lp2 = reparameterize_at(dist, noise, 1)
+    assert td.batch_size == (4, 5) and torch.equal(td["gas", "pedal"], actions[("gas", "pedal")])
+    with set_composite_lp_aggregate(True):
+        reference = dist.log_prob(td)
+    assert torch.allclose(lp2, reference, atol=1e-4)
+    with pytest.raises(ValueError, match="6 elements"):
+        reparameterize_leaves_at(dist, torch.randn(4, 5), 1)
+
+
+def test_composite_non_gaussian_leaf_is_named():
+    from torchrl_atq.loss import action_leaves
+
+    dist = _composite_dist(leaf_classes={("gas", "pedal"): torch.distributions.Laplace})
+    with pytest.raises(TypeError, match=r"leaf \('gas', 'pedal'\) of the actor's CompositeDistribution, Laplace"):
+        action_leaves(dist)
