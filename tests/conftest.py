@@ -9,6 +9,8 @@ from torch import nn
 from torchrl.data import Bounded
 from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, TanhNormal, ValueOperator
 
+from online_run import online_sac_run  # noqa: F401,E402  (session fixture: a short online-recipe run)
+
 torch.set_num_threads(1)
 
 OBS_DIM = 3

@@ -1,5 +1,6 @@
 """The offline recipe end to end: short real runs of sota_scripts/atq_sac_offline.py on files made
-here (HalfCheetah-v5 sizes), config errors, kill-and-resume, and sota_scripts/make_dataset.py."""
+here (HalfCheetah-v5 sizes) by sota_scripts/make_dataset.py, config errors, kill-and-resume
+(make_dataset.py itself: tests/test_make_dataset.py)."""
 from __future__ import annotations
 
 import importlib.util
@@ -11,7 +12,6 @@ import sys
 import time
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pytest
 import torch
@@ -19,9 +19,8 @@ from hydra import compose, initialize_config_dir
 
 from torchrl_atq.recipes.checkpoint import CheckpointError
 from torchrl_atq.recipes.config import ConfigError
-from torchrl_atq.recipes.readers import load_minari, read_d4rl_hdf5
-from torchrl_atq.recipes.transitions import DatasetError
 from torchrl_atq.recipes.logging import read_scalars
+from torchrl_atq.recipes.transitions import DatasetError
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(ROOT / "conf")
@@ -89,28 +88,62 @@ def test_config_errors_list_every_problem(tmp_path):
     cfg = _cfg("dataset.source=hdf5", "dataset.path=null", "dataset.fraction=0", "optim.num_updates=0",
                "scheduler.feed=never", "dataset.ref_min_score=1.0")
     with pytest.raises(ConfigError) as err:
-        offline.run(cfg, tmp_path)
+        offline.train(cfg, tmp_path)
     msg = str(err.value)
     for part in ("dataset.path must name a D4RL-format .hdf5 file", "dataset.fraction must be a finite number > 0",
                  "optim.num_updates must be an integer >= 1", "scheduler.feed must be one of 'eval', 'dataset'",
                  "dataset.ref_min_score and dataset.ref_max_score must be set together"):
         assert part in msg
     with pytest.raises(ConfigError, match="dataset.source must be one of 'hdf5', 'minari', 'd4rl'"):
-        offline.run(_cfg("dataset.source=csv"), tmp_path)
+        offline.train(_cfg("dataset.source=csv"), tmp_path)
+
+
+def test_missing_logger_package_fails_at_config_time(tmp_path, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "wandb" else real(name, *a))
+    with pytest.raises(ConfigError, match=r"logger.backend='wandb' needs the 'wandb' package, which is not "
+                                          r"installed: pip install -e \"\.\[wandb\]\""):
+        offline.train(_cfg("logger.backend=wandb"), tmp_path / "run")
+    assert not (tmp_path / "run").exists()  # nothing was built or written
+
+
+def test_actor_critic_call_is_checked_and_passed_to_the_loss(tmp_path, cheetah_file, monkeypatch):
+    with pytest.raises(ConfigError, match="loss.actor_critic_call must be one of 'auto', "):
+        offline.train(_cfg("loss.actor_critic_call=fast"), tmp_path / "bad")
+    seen = []
+    real = offline.make_atq_loss
+    monkeypatch.setattr(offline, "make_atq_loss", lambda *a, **kw: seen.append(kw["actor_critic_call"]) or real(*a, **kw))
+    offline.train(_cfg("dataset=local_halfcheetah_medium", f"dataset.path={cheetah_file}", *TINY,
+                       "optim.num_updates=2", "eval.interval_updates=1", "loss.actor_critic_call=loop"), tmp_path / "ok")
+    assert seen == ["loop"]
 
 
 def test_wrong_env_for_dataset_is_a_clear_error(tmp_path, cheetah_file):
     cfg = _cfg("dataset=local_halfcheetah_medium", f"dataset.path={cheetah_file}", "dataset.env_name=Hopper-v5", *TINY)
     with pytest.raises(DatasetError, match=r"hc-random\.hdf5: field 'observations' has observation size 17 "
                                            r"but the environment of Hopper-v5 observes 11"):
-        offline.run(cfg, tmp_path)
+        offline.train(cfg, tmp_path)
 
 
 @pytest.mark.parametrize("estimator", ["atq", "sac"])
-def test_short_offline_run(tmp_path, cheetah_file, estimator):
+def test_short_offline_run(tmp_path, cheetah_file, estimator, monkeypatch):
+    units = []
+
+    class Bar(offline.ProgressBar):
+        def __init__(self, *args, **kwargs):
+            units.append(kwargs.get("unit"))
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(offline, "ProgressBar", Bar)
     cfg = _cfg("dataset=local_halfcheetah_medium", f"dataset.path={cheetah_file}", f"estimator={estimator}",
                "optim.num_updates=20", "eval.interval_updates=10", *TINY)
-    summary = offline.run(cfg, tmp_path)
+    t0 = time.perf_counter()
+    summary = offline.train(cfg, tmp_path)
+    # the wall clock starts with the run (it started at import before), the bar counts updates
+    assert 0 < summary["wall_s_this_session"] <= time.perf_counter() - t0 + 0.1
+    assert units == ["update"] and summary["finished"] and summary["updates_this_session"] == 20
     assert summary["updates"] == 20 and summary["estimator"] == estimator
     assert "estimator:\n  kind: " + estimator in (tmp_path / "config.yaml").read_text()  # for plot.py
     assert summary["transitions"] == 1200 - 2  # rows 999 (time limit) and 1199 (the cut) are timeouts: skipped
@@ -140,7 +173,7 @@ def test_base_level_follows_the_latest_evaluation_return(tmp_path, cheetah_file,
     monkeypatch.setattr(offline, "evaluate", fake_evaluate)
     cfg = _cfg("dataset=local_halfcheetah_medium", f"dataset.path={cheetah_file}", "optim.num_updates=30",
                "eval.interval_updates=10", *TINY, "dataset.max_level=6", "dataset.beta=0.0001")
-    offline.run(cfg, tmp_path)
+    offline.train(cfg, tmp_path)
     evals = [json.loads(line) for line in (tmp_path / "evaluations.jsonl").read_text().splitlines()]
     # b = min(5, floor(5 exp(-1e-4 R) + 1/2)): R=6000 -> 3, R=40000 -> 0, R=0 -> 5
     assert [e["base_level"] for e in evals] == [3, 0, 5]
@@ -173,7 +206,7 @@ def test_killed_run_resumes_to_the_same_end(tmp_path, cheetah_file):
                                env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     # meanwhile, the same run uninterrupted, in this process
     ref_dir.mkdir()
-    offline.run(_cfg(*_script_cmd(ref_dir, cheetah_file, updates)[2:-1]), ref_dir)
+    offline.train(_cfg(*_script_cmd(ref_dir, cheetah_file, updates)[2:-1]), ref_dir)
     assert resumed.wait() == 0, resumed.stderr.read().decode()[-3000:]
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["updates"] == updates
@@ -185,7 +218,9 @@ def test_killed_run_resumes_to_the_same_end(tmp_path, cheetah_file):
     assert steps == list(range(5, updates + 1, 5))
     a = torch.load(run_dir / "checkpoints" / f"step_{updates:012d}" / "state.pt", weights_only=True)
     b = torch.load(ref_dir / "checkpoints" / f"step_{updates:012d}" / "state.pt", weights_only=True)
-    assert a["counters"] == b["counters"] == {"updates": updates}
+    assert a["counters"]["updates"] == b["counters"]["updates"] == updates
+    same = {k: v for k, v in a["counters"].items() if k != "elapsed_s"}  # the wall clock differs
+    assert same == {k: v for k, v in b["counters"].items() if k != "elapsed_s"}
     assert a["loss"].keys() == b["loss"].keys()
     for key in a["loss"]:
         if isinstance(a["loss"][key], torch.Tensor):
@@ -193,151 +228,14 @@ def test_killed_run_resumes_to_the_same_end(tmp_path, cheetah_file):
     # resuming a finished run, or with other settings, is refused with the reason
     overrides = _script_cmd(ref_dir, cheetah_file, updates)[2:-1] + [f"resume={ref_dir}"]
     with pytest.raises(CheckpointError, match="already >= optim.num_updates=150: the run is finished"):
-        offline.run(_cfg(*overrides), ref_dir)
+        offline.train(_cfg(*overrides), ref_dir)
     with pytest.raises(CheckpointError, match="does not match this run: network.num_cells: checkpoint 32, this run 64"):
-        offline.run(_cfg(*overrides, "network.num_cells=64", "optim.num_updates=300"), ref_dir)
+        offline.train(_cfg(*overrides, "network.num_cells=64", "optim.num_updates=300"), ref_dir)
     other = tmp_path / "other.hdf5"
     make_dataset.main(["random", "--env", "HalfCheetah-v5", "--steps", "1200", "--out", str(other), "--seed", "2",
                        "--num-envs", "1"])
     with pytest.raises(CheckpointError, match="dataset.fingerprint"):
-        offline.run(_cfg(*overrides, f"dataset.path={other}", "optim.num_updates=300"), ref_dir)
-
-
-# ------------------------------------------------------------------ make_dataset.py
-def test_make_dataset_random_file_and_metadata(cheetah_file):
-    ds = read_d4rl_hdf5(cheetah_file, expected_obs_dim=OBS, expected_action_dim=ACT)
-    meta = ds.metadata
-    assert meta["env_id"] == "HalfCheetah-v5" and meta["kind"] == "random"
-    assert meta["ref_min_score"] == pytest.approx(-280.178953) and meta["ref_max_score"] == 12135.0
-    with h5py.File(cheetah_file) as f:
-        assert f["observations"].shape == (1200, OBS) and f["timeouts"][999] and f["timeouts"][-1]
-        assert not f["terminals"][()].any()  # HalfCheetah never terminates
-        assert meta["policy_return"] == pytest.approx(float(f["rewards"][:1000].sum()), rel=1e-5)
-
-
-def test_make_dataset_medium_from_policy_snapshot_with_minari(tmp_path):
-    from torchrl_atq.recipes.envs import env_specs, make_env
-    from torchrl_atq.recipes.models import make_sac_models
-
-    env = make_env("InvertedPendulum-v5")
-    specs = env_specs(env)
-    env.close()
-    model = {"num_cells": 16, "depth": 1, "activation": "relu"}
-    actor, _ = make_sac_models(specs["obs_dim"], specs["action_spec"], **model)
-    snap = tmp_path / "policy.pt"
-    torch.save({"format": make_dataset.POLICY_FORMAT, "env_id": "InvertedPendulum-v5", "model": model,
-                "actor": actor.state_dict(), "eval_return": 12.0, "frames": 100}, snap)
-    out = tmp_path / "ip-medium.hdf5"
-    make_dataset.main(["medium", "--policy", str(snap), "--steps", "300", "--out", str(out), "--num-envs", "4",
-                       "--ref-min-score", "0", "--ref-max-score", "1000",
-                       "--minari-id", "local/ip/medium-v0", "--minari-root", str(tmp_path / "minari")])
-    ds = read_d4rl_hdf5(out, terminate_on_end=True)
-    assert ds.metadata["kind"] == "medium" and ds.metadata["policy_eval_return"] == 12.0
-    assert ds.metadata["action_mode"] == "sampled"
-    assert ds.metadata["ref_max_score"] == 1000.0 and len(ds) == 300 - 1  # d4rl drops the last row
-    # InvertedPendulum terminates: the same episodes, rewards and terminations through Minari
-    mds = load_minari("local/ip/medium-v0", root=str(tmp_path / "minari"))
-    assert mds.metadata["env_id"] == "InvertedPendulum-v5" and mds.metadata["ref_max_score"] == 1000.0
-    assert ds.data["next", "terminated"].any()
-    assert len(mds) == len(ds) + 1  # Minari keeps the last row, d4rl's qlearning_dataset does not
-    assert torch.equal(mds.data["next", "terminated"][:-1], ds.data["next", "terminated"])
-    assert torch.equal(mds.data["next", "reward"][:-1], ds.data["next", "reward"])
-    assert torch.equal(mds.data["episode"][:-1], ds.data["episode"])
-    with pytest.raises(FileNotFoundError, match="missing.pt"):
-        make_dataset.main(["medium", "--policy", str(tmp_path / "missing.pt"), "--out", str(tmp_path / "x.hdf5")])
-
-
-def test_make_dataset_medium_replay_from_a_replay_buffer(tmp_path):
-    from tensordict import TensorDict
-
-    n = 50
-    term = torch.zeros(n, 1, dtype=torch.bool)
-    term[19] = True
-    trunc = torch.zeros(n, 1, dtype=torch.bool)
-    trunc[39] = True
-    td = TensorDict({"observation": torch.randn(n, 4), "action": torch.rand(n, 1),
-                     "next": {"observation": torch.randn(n, 4), "reward": torch.randn(n, 1), "terminated": term,
-                              "truncated": trunc, "done": term | trunc}}, [n])
-    td.memmap(tmp_path / "replay")
-    (tmp_path / "run.json").write_text(json.dumps({"env_id": "InvertedPendulum-v5", "final_eval_return": 7.0,
-                                                   "frames": n}))
-    out = tmp_path / "mr.hdf5"
-    make_dataset.main(["medium-replay", "--buffer", str(tmp_path / "replay"), "--out", str(out),
-                       "--ref-min-score", "0", "--ref-max-score", "1000"])
-    ds = read_d4rl_hdf5(out)
-    # row 39 (time limit) and row 49 (the buffer's cut) are timeouts: skipped as d4rl does
-    assert len(ds) == n - 2 and ds.metadata["env_id"] == "InvertedPendulum-v5"
-    keep = np.ones(n, bool)
-    keep[[39, 49]] = False
-    np.testing.assert_array_equal(ds.data["next", "reward"].numpy(), td["next", "reward"].numpy()[keep])
-    np.testing.assert_array_equal(ds.data["next", "observation"].numpy(), td["next", "observation"].numpy()[keep])
-    assert ds.data["next", "terminated"].squeeze(-1).nonzero().squeeze(-1).tolist() == [19]
-    assert ds.metadata["num_episodes"] == 3 and ds.metadata["policy_eval_return"] == 7.0
-
-
-def test_make_dataset_reads_a_recipe_checkpoint(tmp_path):
-    """--policy may be a checkpoint directory of the online/offline recipes (Checkpointer layout)."""
-    from torchrl_atq.recipes.checkpoint import Checkpointer
-    from torchrl_atq.recipes.envs import env_specs, make_env
-    from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
-
-    env = make_env("InvertedPendulum-v5")
-    specs = env_specs(env)
-    env.close()
-    actor, qvalue = make_sac_models(specs["obs_dim"], specs["action_spec"], num_cells=16, depth=1)
-    loss = make_atq_loss(actor, qvalue, estimator="sac")
-    meta = {"env.name": "InvertedPendulum-v5", "network.num_cells": 16, "network.depth": 1,
-            "network.activation": "relu"}
-    Checkpointer(tmp_path / "run" / "checkpoints", metadata=meta).save(
-        500, {"loss": loss}, counters={"frames": 500, "best_eval": 42.0})
-    loaded, info = make_dataset.load_policy(tmp_path / "run")
-    assert info["env_id"] == "InvertedPendulum-v5" and info["frames"] == 500 and info["eval_return"] == 42.0
-    for (k, v), (k2, v2) in zip(actor.state_dict().items(), loaded.state_dict().items()):
-        assert k == k2 and torch.equal(v, v2)
-    with pytest.raises(ValueError, match="do not fit"):
-        make_dataset.load_policy(tmp_path / "run", env_id="HalfCheetah-v5")
-
-
-def test_load_buffer_rows_from_a_wrapped_replay_buffer_dump(tmp_path):
-    """A recipe checkpoint's replay_buffer/ (ReplayBuffer.dumps): filled length, oldest row first."""
-    from tensordict import TensorDict
-    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
-
-    def rows(start, n):
-        i = torch.arange(start, start + n, dtype=torch.float32)[:, None]
-        return TensorDict({"observation": i, "action": i, "next": {
-            "observation": i + 1, "reward": i, "terminated": torch.zeros(n, 1, dtype=torch.bool),
-            "truncated": torch.zeros(n, 1, dtype=torch.bool), "done": torch.zeros(n, 1, dtype=torch.bool)}}, [n])
-
-    part = TensorDictReplayBuffer(storage=LazyTensorStorage(100), batch_size=4)
-    part.extend(rows(0, 30))
-    part.dumps(tmp_path / "part")
-    out = make_dataset.load_buffer_rows(tmp_path / "part")
-    assert out["rewards"].tolist() == list(range(30)) and out["timeouts"][-1]
-    wrapped = TensorDictReplayBuffer(storage=LazyTensorStorage(20), batch_size=4)
-    wrapped.extend(rows(0, 30))
-    wrapped.dumps(tmp_path / "wrapped")
-    out = make_dataset.load_buffer_rows(tmp_path / "wrapped")
-    assert out["rewards"].tolist() == list(range(10, 30))
-    np.testing.assert_array_equal(out["next_observations"][:, 0], np.arange(11, 31))
-
-
-def test_collect_episodes_with_several_envs_returns_whole_episodes():
-    def act(obs):  # a deterministic policy: the batch must not change what one env does
-        return np.clip(obs[:, :1] * 2.0, -3, 3)
-
-    one = make_dataset.collect_episodes("InvertedPendulum-v5", 150, seed=5, act_fn=act, num_envs=1)
-    three = make_dataset.collect_episodes("InvertedPendulum-v5", 150, seed=5, act_fn=act, num_envs=3)
-    assert sum(len(e["rewards"]) for e in three) == 150
-    for e in three:
-        assert len(e["observations"]) == len(e["actions"]) + 1
-        assert e["terminations"][-1] or e["truncations"][-1]
-        assert not (e["terminations"][:-1].any() or e["truncations"][:-1].any())
-    assert sum(e["cut"] for e in three) <= 3 and not any(e["cut"] for e in three[:-3])
-    # env 0 of the three is seeded like the single env: its first episode is the same
-    first_env0 = next(e for e in three if np.allclose(e["observations"][0], one[0]["observations"][0]))
-    if not one[0]["cut"] and not first_env0["cut"]:
-        np.testing.assert_array_equal(first_env0["actions"], one[0]["actions"])
+        offline.train(_cfg(*overrides, f"dataset.path={other}", "optim.num_updates=300"), ref_dir)
 
 
 def test_sigterm_saves_a_checkpoint_and_the_run_resumes(tmp_path, cheetah_file, monkeypatch):
@@ -353,10 +251,11 @@ def test_sigterm_saves_a_checkpoint_and_the_run_resumes(tmp_path, cheetah_file, 
     monkeypatch.setattr(offline, "evaluate", evaluate_then_sigterm)
     overrides = ["dataset=local_halfcheetah_medium", *TINY, f"dataset.path={cheetah_file}", "optim.num_updates=40",
                  "eval.interval_updates=10"]
-    out = offline.run(_cfg(*overrides), tmp_path)
-    assert out == {"interrupted": "SIGTERM", "updates": 10}
+    out = offline.train(_cfg(*overrides), tmp_path)
+    assert (out["finished"], out["interrupted"], out["updates"]) == (False, "SIGTERM", 10)
+    assert json.loads((tmp_path / "summary.json").read_text())["finished"] is False
     assert (tmp_path / "checkpoints" / "step_000000000010" / "manifest.json").is_file()
-    summary = offline.run(_cfg(*overrides, f"resume={tmp_path}"), tmp_path)
+    summary = offline.train(_cfg(*overrides, f"resume={tmp_path}"), tmp_path)
     assert summary["updates"] == 40
     evals = [json.loads(line) for line in (tmp_path / "evaluations.jsonl").read_text().splitlines()]
     assert [e["updates"] for e in evals] == [10, 20, 30, 40]
@@ -379,7 +278,7 @@ def test_minari_source_run_with_base_level_fed_by_the_dataset(tmp_path):
     cfg = _cfg("dataset=minari_halfcheetah_medium", *TINY, "dataset.dataset_id=local/halfcheetah/tiny-v0",
                f"dataset.root={tmp_path / 'store'}", "scheduler.feed=dataset", "eval.interval_updates=0",
                "optim.num_updates=10", "dataset.max_level=6", "dataset.beta=0.0003")
-    summary = offline.run(cfg, tmp_path / "run")
+    summary = offline.train(cfg, tmp_path / "run")
     assert summary["source"] == "minari" and summary["transitions"] == 100 and summary["episodes"] == 2
     assert summary["ref_origin"] == "metadata" and summary["ref_max_score"] == 5000.0
     mean_return = float(np.mean([e["rewards"].sum() for e in episodes]))
