@@ -11,8 +11,9 @@ gradient steps; every ``eval.interval_updates`` deterministic rollouts in the ma
 env give the return, its D4RL-normalized score and (``scheduler.feed=eval``) the base level of
 eq. 11. Checkpoints every ``checkpoint.interval_updates``, at the end and on SIGTERM / Ctrl-C
 (exit status 75); a resumed run ends at exactly ``optim.num_updates`` with the same counters,
-evaluation history and networks as an uninterrupted one.
-Writes ``<run dir>/logs`` (TorchRL logger), ``evaluations.jsonl`` and ``summary.json``.
+evaluation history and networks as an uninterrupted one. The run's step is the update count
+(logs, checkpoints, intervals); counters, clock and evaluations are a ``RunState`` shared with the
+online recipe. Writes ``<run dir>/logs`` (TorchRL logger), ``evaluations.jsonl`` and ``summary.json``.
 """
 from __future__ import annotations
 
@@ -23,57 +24,40 @@ from pathlib import Path
 
 import hydra
 import torch
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
+from torchrl.objectives import SoftUpdate
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-
-from torchrl.objectives import SoftUpdate  # noqa: E402
-
-from torchrl_atq import BaseLevelScheduler  # noqa: E402
-from torchrl_atq.recipes.checkpoint import (  # noqa: E402
-    CheckpointError,
-    Checkpointer,
-    GracefulInterrupt,
-    find_checkpoint,
-)
-from torchrl_atq.recipes.config import ADAPTIVE, resolve_device, resume_metadata  # noqa: E402
-from torchrl_atq.recipes.envs import env_specs, make_env  # noqa: E402
-from torchrl_atq.recipes.evaluation import evaluate  # noqa: E402
-from torchrl_atq.recipes.logging import ProgressBar, log_metrics, make_logger, truncate_csv_logs  # noqa: E402
-from torchrl_atq.recipes.models import make_atq_loss, make_sac_models  # noqa: E402
-from torchrl_atq.recipes.offline import check_offline_config, dataset_from_config  # noqa: E402
-from torchrl_atq.recipes.replay import make_replay_buffer  # noqa: E402
-from torchrl_atq.recipes.scores import normalized_score, reference_scores  # noqa: E402
+from torchrl_atq import BaseLevelScheduler
+from torchrl_atq.recipes.checkpoint import Checkpointer, GracefulInterrupt
+from torchrl_atq.recipes.config import ADAPTIVE, resume_metadata
+from torchrl_atq.recipes.envs import env_specs, make_env
+from torchrl_atq.recipes.evaluation import evaluate
+from torchrl_atq.recipes.logging import MetricAverager, ProgressBar, close_logger, log_metrics, make_logger
+from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
+from torchrl_atq.recipes.offline import check_offline_config, dataset_from_config
+from torchrl_atq.recipes.replay import make_replay_buffer
+from torchrl_atq.recipes.scores import normalized_score, reference_scores
+from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED, RunState, prepare_process, resolve_run_dir
 
 
-class _History:
-    """Evaluation rows and running totals; checkpointed so a resumed run loses nothing."""
-
-    def __init__(self) -> None:
-        self.evaluations: list[dict] = []
-        self.total_points = 0.0
-
-    def state_dict(self) -> dict:
-        return {"evaluations": json.dumps(self.evaluations), "total_points": self.total_points}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.evaluations = json.loads(state["evaluations"])
-        self.total_points = float(state["total_points"])
+@hydra.main(config_path="../conf", config_name="offline", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    summary = train(cfg, Path(HydraConfig.get().runtime.output_dir))
+    if not summary["finished"]:
+        sys.exit(EXIT_INTERRUPTED)
 
 
-def run(cfg: DictConfig, run_dir: Path) -> dict:
-    check_offline_config(cfg)
-    device = resolve_device(cfg.device)
+def train(cfg: DictConfig, run_dir: Path) -> dict:
+    """One offline run in ``run_dir`` (or, with ``cfg.resume``, in the checkpoint's run dir).
+    Returns the run summary (also written to ``summary.json``)."""
+    # ------------------------------------------------------------------ setup
+    check_offline_config(cfg)  # every bad value is reported here, before anything is built
+    device = prepare_process(cfg.device, cfg.num_threads, cfg.seed)
+    run_dir, resume_from = resolve_run_dir(cfg.resume, run_dir)  # a resumed run continues in its own dir
     run_dir.mkdir(parents=True, exist_ok=True)
-    if not (run_dir / "config.yaml").exists():  # read by sota_scripts/plot.py
-        (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
-    if cfg.num_threads is not None and device.type == "cpu":
-        torch.set_num_threads(int(cfg.num_threads))
-    torch.manual_seed(cfg.seed)
 
-    # ---- environment (evaluation only) and dataset
+    # ------------------------------------------------------------------ env (evaluation only) and dataset
     eval_env = make_env(cfg.env.name, seed=cfg.seed + 10_000, device=device)
     specs = env_specs(eval_env)
     dataset = dataset_from_config(cfg.dataset, seed=cfg.seed, obs_dim=specs["obs_dim"],
@@ -83,7 +67,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         ref_min_score=cfg.dataset.ref_min_score, ref_max_score=cfg.dataset.ref_max_score)
     replay_buffer = make_replay_buffer(dataset, cfg.optim.batch_size, device=device)
 
-    # ---- SAC-N: actor, N critics, the ATQ loss, target networks, optimizers
+    # ------------------------------------------------------------------ SAC-N: actor, N critics, loss, optimizers
     actor, qvalue = make_sac_models(specs["obs_dim"], specs["action_spec"], num_cells=cfg.network.num_cells,
                                     depth=cfg.network.depth, activation=cfg.network.activation,
                                     scale_lb=cfg.network.scale_lb, device=device)
@@ -94,6 +78,7 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
                          level_decay=est.level_decay, num_qvalue_nets=cfg.network.num_qvalue_nets,
                          alpha_init=cfg.optim.alpha_init, gamma=cfg.optim.gamma, seed=cfg.seed,
                          deactivate_vmap=cfg.loss.deactivate_vmap, actor_critic_call=cfg.loss.actor_critic_call,
+                         actor_critic_dtype=cfg.loss.actor_critic_dtype, actor_chunk_rows=cfg.loss.actor_chunk_rows,
                          device=device)
     scheduler = BaseLevelScheduler(loss, beta=est.beta, return_reference=est.return_reference) if adaptive else None
     if scheduler is not None and cfg.scheduler.feed == "dataset":
@@ -104,9 +89,8 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         "optim_critic": torch.optim.Adam(loss.qvalue_network_params.flatten_keys().values(), lr=cfg.optim.critic_lr),
         "optim_alpha": torch.optim.Adam([loss.log_alpha], lr=cfg.optim.alpha_lr),
     }
-    history = _History()
 
-    # ---- checkpoints, logger; resume
+    # ------------------------------------------------------------------ checkpoint / resume
     # a resumed run must share every setting except those of RESUMABLE_CHANGES, optim.num_updates
     # (a run may be extended) and where the dataset lives; the data itself is fingerprinted
     metadata = resume_metadata(cfg, specs, recipe="offline")
@@ -114,53 +98,55 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
         metadata.pop(key, None)
     metadata.update({"dataset.transitions": len(dataset), "dataset.fingerprint": dataset_fingerprint(dataset)})
     checkpointer = Checkpointer(run_dir / "checkpoints", keep=cfg.checkpoint.keep, metadata=metadata)
-    objects = {"loss": loss, "history": history, **optimizers}
+    state_objects = {"loss": loss, **optimizers}
     if scheduler is not None:
-        objects["scheduler"] = scheduler
-    updates = 0
-    if cfg.resume:
-        counters = checkpointer.load(find_checkpoint(cfg.resume), objects)
-        updates = int(counters["updates"])
-        if updates >= cfg.optim.num_updates:
-            raise CheckpointError(
-                f"The checkpoint {cfg.resume!r} is at update {updates}, already >= optim.num_updates="
-                f"{cfg.optim.num_updates}: the run is finished (raise optim.num_updates to extend it).")
-        truncate_csv_logs(run_dir / "logs", updates)
-        _rewrite_evaluations(run_dir, history.evaluations)
-        print(f"Resumed {cfg.resume} at update {updates}", flush=True)
+        state_objects["scheduler"] = scheduler
+    state = RunState(unit="updates")  # updates, clock, evaluations
+    if resume_from is not None:
+        state.load(checkpointer, resume_from, state_objects, total=cfg.optim.num_updates, total_key="optim.num_updates")
+        print(f"Resumed {resume_from} at update {state.updates}", flush=True)
+    # written once the checkpoint (if any) is known to fit, so a refused resume leaves the run's record intact
+    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+
+    # ------------------------------------------------------------------ logger
     logger = make_logger(cfg.logger.backend, run_dir, project=cfg.logger.project, wandb_mode=cfg.logger.wandb_mode,
                          config=OmegaConf.to_container(cfg, resolve=True))
+    if resume_from is not None:
+        state.discard_after_checkpoint(run_dir)  # log rows and evaluations a killed run wrote after it
     print(dataset.summary(), f"| scores normalized by {ref_origin}: [{ref_min:g}, {ref_max:g}]", flush=True)
 
-    def do_eval(num_episodes: int) -> dict:
+    # ------------------------------------------------------------------ training loop
+    sampler = loss.sampler
+    total = int(cfg.optim.num_updates)
+    averages = MetricAverager()
+    bar = ProgressBar(total=total, initial=state.updates, disable=not cfg.progress_bar, unit="update")
+    t_interval, updates_interval = time.perf_counter(), 0
+    state.start_clock()
+
+    def save_checkpoint():
+        return state.save(checkpointer, state_objects)
+
+    def run_eval(num_episodes: int) -> dict:
         # seeded by the update count: the same rollouts whether or not the run was resumed
-        eval_env.set_seed(cfg.seed + 10_000 + updates)
+        eval_env.set_seed(cfg.seed + 10_000 + state.updates)
         out = evaluate(eval_env, actor, num_episodes=num_episodes, max_steps=cfg.eval.max_steps)
-        row = {"updates": updates, "return": out["return"], "return_std": out["return_std"],
+        row = {"updates": state.updates, "return": out["return"], "return_std": out["return_std"],
                "normalized_score": float(normalized_score(out["return"], ref_min, ref_max)),
                "normalized_score_std": float(100.0 * out["return_std"] / (ref_max - ref_min)),
                "episodes": num_episodes, "length": out["length"]}
         if scheduler is not None and cfg.scheduler.feed == "eval":
             scheduler.observe(out["return"])
-        row["base_level"] = int(loss.sampler.base_level) if est.kind != "sac" else None
-        history.evaluations.append(row)
-        with open(run_dir / "evaluations.jsonl", "a") as f:
-            f.write(json.dumps(row) + "\n")
+        row["base_level"] = int(sampler.base_level) if est.kind != "sac" else None
+        state.record_eval(row, path=run_dir / "evaluations.jsonl")
         log_metrics(logger, {"eval/return": row["return"], "eval/normalized_score": row["normalized_score"],
-                             "eval/base_level": row["base_level"]}, step=updates)
+                             "eval/base_level": row["base_level"], "time/elapsed_s": state.elapsed()},
+                    step=state.updates)
         return row
 
-    def save() -> None:
-        checkpointer.save(updates, objects, counters={"updates": updates})
-
-    # ---- training
-    total = int(cfg.optim.num_updates)
-    bar = ProgressBar(total=total, initial=updates, disable=not cfg.progress_bar)
-    window: dict[str, float] = {}
-    window_n, t_window, start_updates = 0, time.time(), updates
     interrupted = None
     with GracefulInterrupt() as stop:
-        while updates < total:
+        while state.updates < total:
+            # --- one gradient step
             batch = replay_buffer.sample()
             out = loss(batch)
             total_loss = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
@@ -174,69 +160,68 @@ def run(cfg: DictConfig, run_dir: Path) -> dict:
             for opt in optimizers.values():
                 opt.step()
             target_updater.step()
-            updates += 1
-            history.total_points += float(out["num_points"])
-            for key in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy", "num_points", "base_level"):
-                window[key] = window.get(key, 0.0) + float(out[key].detach())
-            window_n += 1
+            state.updates += 1
+            updates_interval += 1
+            averages.add_td(out, ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy", "num_points",
+                                  "base_level"), prefix="train/")
 
-            if updates % cfg.logger.log_interval_updates == 0 or updates == total:
-                dt = max(time.time() - t_window, 1e-9)
-                metrics = {f"train/{k}": v / window_n for k, v in window.items()}
-                metrics["train/updates_per_s"] = window_n / dt
-                metrics["train/total_points"] = history.total_points
-                metrics["train/updates"] = updates  # the step is the update count (plot.py reads it)
-                log_metrics(logger, metrics, step=updates)
-                last = history.evaluations[-1] if history.evaluations else {}
-                bar.update(window_n, {"score": last.get("normalized_score"), "b": metrics["train/base_level"],
-                                      "points": metrics["train/num_points"], "upd/s": metrics["train/updates_per_s"]})
-                window, window_n, t_window = {}, 0, time.time()
-            if cfg.eval.interval_updates and updates % cfg.eval.interval_updates == 0 and updates < total:
-                row = do_eval(cfg.eval.episodes)
-                bar.write(f"update {updates}: return {row['return']:.1f} score {row['normalized_score']:.1f} "
+            # --- logging
+            if state.due(state.last_log, cfg.logger.log_interval_updates) or state.updates == total:
+                dt = max(time.perf_counter() - t_interval, 1e-9)
+                metrics = averages.pop_means()
+                metrics.update({
+                    "train/updates_per_s": updates_interval / dt,
+                    "train/cum_points": sampler.total_evaluated,
+                    "train/updates": state.updates,  # the step is the update count (plot.py reads it)
+                    "time/elapsed_s": state.elapsed(),
+                })
+                log_metrics(logger, metrics, step=state.updates)
+                state.last_log = state.updates
+                last = state.evaluations[-1] if state.evaluations else {}
+                bar.update(updates_interval, {"score": last.get("normalized_score"), "b": metrics["train/base_level"],
+                                              "points": metrics["train/num_points"],
+                                              "upd/s": metrics["train/updates_per_s"]})
+                t_interval, updates_interval = time.perf_counter(), 0
+
+            # --- evaluation and checkpoints
+            if state.updates < total and state.due(state.last_eval, cfg.eval.interval_updates):
+                row = run_eval(cfg.eval.episodes)
+                bar.write(f"update {state.updates}: return {row['return']:.1f} score {row['normalized_score']:.1f} "
                           f"b {row['base_level']}")
-            if cfg.checkpoint.interval_updates and updates % cfg.checkpoint.interval_updates == 0 and updates < total:
-                save()
+            if state.updates < total and state.due(state.last_ckpt, cfg.checkpoint.interval_updates):
+                save_checkpoint()
             if stop.requested:
                 interrupted = stop.signal_name
                 break
-    bar.close()
-    if interrupted:
-        save()
-        print(f"{interrupted}: checkpoint saved at update {updates}; resume with resume={run_dir}", flush=True)
-        return {"interrupted": interrupted, "updates": updates}
 
-    final = do_eval(cfg.eval.final_episodes)
-    save()
-    evals = history.evaluations
+        # ------------------------------------------------------------------ wrap up
+        final = run_eval(cfg.eval.final_episodes) if interrupted is None else None
+        path = save_checkpoint()
+    bar.close()
+    eval_env.close()
+    evals = state.evaluations
     summary = {
         "dataset": dataset.name, "dataset_name": cfg.dataset.name, "source": dataset.source,
         "transitions": len(dataset), "episodes": dataset.num_episodes, "fraction": float(cfg.dataset.fraction),
         "estimator": est.kind, "max_level": int(est.max_level), "num_qvalue_nets": int(cfg.network.num_qvalue_nets),
-        "seed": int(cfg.seed), "updates": updates, "final_return": final["return"],
-        "final_normalized_score": final["normalized_score"], "final_episodes": final["episodes"],
-        "best_normalized_score": max(r["normalized_score"] for r in evals),
-        "mean_points_per_update": history.total_points / max(updates, 1),
+        "seed": int(cfg.seed), "finished": interrupted is None, "interrupted": interrupted, "updates": state.updates,
+        "checkpoint": str(path), "run_dir": str(run_dir),
+        "final_return": final["return"] if final else None,
+        "final_normalized_score": final["normalized_score"] if final else None,
+        "final_episodes": final["episodes"] if final else None,
+        "best_normalized_score": max((r["normalized_score"] for r in evals), default=None),
+        "mean_points_per_update": sampler.total_evaluated / max(sampler.num_draws, 1),
         "ref_min_score": ref_min, "ref_max_score": ref_max, "ref_origin": ref_origin,
-        "wall_s_this_session": round(time.time() - t_start, 1),
-        "updates_this_session": updates - start_updates,
+        "elapsed_s": state.elapsed(), **state.session(),
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
-    print(json.dumps(summary), flush=True)
-    eval_env.close()
-    if logger is not None and hasattr(logger, "experiment") and hasattr(logger.experiment, "close"):
-        try:
-            logger.experiment.close()
-        except Exception:
-            pass
+    close_logger(logger)
+    if interrupted is not None:
+        print(f"Stopped by {interrupted} at update {state.updates}; checkpoint {path}. "
+              f"Continue with: resume={run_dir}", flush=True)
+    else:
+        print(json.dumps(summary), flush=True)
     return summary
-
-
-def _rewrite_evaluations(run_dir: Path, evaluations: list[dict]) -> None:
-    """evaluations.jsonl as of the checkpoint (drops rows a killed run wrote after it)."""
-    with open(run_dir / "evaluations.jsonl", "w") as f:
-        for row in evaluations:
-            f.write(json.dumps(row) + "\n")
 
 
 def dataset_fingerprint(dataset) -> str:
@@ -247,30 +232,6 @@ def dataset_fingerprint(dataset) -> str:
     for key in (("next", "reward"), ("next", "terminated"), "episode"):
         h.update(dataset.data[key].contiguous().numpy().tobytes())
     return h.hexdigest()[:16]
-
-
-t_start = time.time()
-EXIT_INTERRUPTED = 75  # as atq_sac_online.py: stopped early with a checkpoint, resumable
-
-
-@hydra.main(config_path="../conf", config_name="offline", version_base="1.3")
-def main(cfg: DictConfig) -> dict:
-    from hydra.core.hydra_config import HydraConfig
-
-    run_dir = Path(HydraConfig.get().runtime.output_dir)
-    if cfg.resume:
-        run_dir = _run_dir_of(Path(cfg.resume))
-    run_dir.mkdir(parents=True, exist_ok=True)
-    summary = run(cfg, run_dir)
-    if "interrupted" in summary:
-        sys.exit(EXIT_INTERRUPTED)
-    return summary
-
-
-def _run_dir_of(path: Path) -> Path:
-    """The run directory of a resume path (a run dir, its checkpoints/ dir or one checkpoint)."""
-    ckpt = find_checkpoint(path)
-    return ckpt.parent.parent if ckpt.parent.name == "checkpoints" else ckpt.parent
 
 
 if __name__ == "__main__":
