@@ -5,6 +5,7 @@ import torch
 import torch.distributions as D
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import CompositeDistribution, dispatch
+from tensordict.utils import unravel_key
 from torch import Tensor
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.objectives import SACLoss
@@ -13,7 +14,16 @@ from torchrl.objectives.utils import _vmap_func
 from torchrl_atq.estimators import check_estimator
 from torchrl_atq.sampler import SobolNormalSampler
 
-__all__ = ["ACTOR_CRITIC_CALLS", "ACTOR_CRITIC_DTYPES", "ATQSACLoss", "check_actor_critic_dtype", "reparameterize_at"]
+__all__ = [
+    "ACTOR_CRITIC_CALLS",
+    "ACTOR_CRITIC_DTYPES",
+    "ATQSACLoss",
+    "action_leaves",
+    "action_numel",
+    "check_actor_critic_dtype",
+    "reparameterize_at",
+    "reparameterize_leaves_at",
+]
 
 #: accepted values of ``ATQSACLoss(actor_critic_call=...)``
 ACTOR_CRITIC_CALLS = ("auto", "vmap", "loop")
@@ -296,6 +306,9 @@ class ATQSACLoss(SACLoss):
             all rows fit in one chunk the critics are called once and differentiated by autograd
             as in SACLoss (bit-identical to the unchunked loss); chunked, values are the same and
             gradients agree to rounding.
+        diagnostic_out_keys (bool): if ``True``, :attr:`out_keys` (and so the tuple of the
+            tensordict-free call) end with :attr:`DIAGNOSTIC_KEYS`. Default ``False``: exactly
+            SACLoss's out keys.
         **kwargs: every other keyword of :class:`~torchrl.objectives.SACLoss`
             (``num_qvalue_nets``, ``deactivate_vmap``, ``reduction``, ``alpha_init``, ...).
 
@@ -308,7 +321,8 @@ class ATQSACLoss(SACLoss):
     one-level estimators); with ``reduction="none"`` they follow ``scalar_output_mode`` like
     ``alpha``. The sampler keeps them too (``loss.sampler.last_num_evaluated``,
     ``.effective_base_level``, ``.last_xi``). To get them from the tensordict-free call as well,
-    append them to the out keys: ``loss.out_keys = [*loss.out_keys, *ATQSACLoss.DIAGNOSTIC_KEYS]``.
+    pass ``diagnostic_out_keys=True`` (or set
+    ``loss.out_keys = [*loss.out_keys, *ATQSACLoss.DIAGNOSTIC_KEYS]``).
 
     Composite actions: an actor whose distribution is a
     :class:`tensordict.nn.CompositeDistribution` with Normal / IndependentNormal / TanhNormal
@@ -367,8 +381,11 @@ class ATQSACLoss(SACLoss):
         actor_critic_call: str = "auto",
         actor_critic_dtype: torch.dtype | str | None = None,
         actor_chunk_rows: int | str | None = "auto",
+        diagnostic_out_keys: bool = False,
         **kwargs,
     ) -> None:
+        if not isinstance(diagnostic_out_keys, bool):
+            raise TypeError(f"diagnostic_out_keys must be True or False, got {diagnostic_out_keys!r}.")
         actor_critic_dtype = check_actor_critic_dtype(actor_critic_dtype)
         actor_chunk_rows = _check_chunk_rows(actor_chunk_rows)
         if actor_critic_call not in ACTOR_CRITIC_CALLS:
@@ -394,6 +411,8 @@ class ATQSACLoss(SACLoss):
         self._actor_critic_call = "loop" if self.deactivate_vmap else actor_critic_call
         self.actor_critic_dtype = actor_critic_dtype
         self.actor_chunk_rows = actor_chunk_rows
+        if diagnostic_out_keys:
+            self.out_keys = [*self.out_keys, *self.DIAGNOSTIC_KEYS]
 
     #: largest ensemble for which ``actor_critic_call="auto"`` loops over critics on an accelerator
     auto_loop_max_critics = 4
@@ -448,22 +467,27 @@ class ATQSACLoss(SACLoss):
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict[str, Tensor]]:
         if self.sampler.estimator == "sac":
-            self.sampler._record(None, 1, 1)
+            self.sampler.record_draw(None, 1, 1)
             return super().actor_loss(tensordict)
         weights = self._maybe_get_priority_weight(tensordict)
         with set_exploration_type(ExplorationType.RANDOM), self.actor_network_params.to_module(
             self.actor_network, preserve_module_state=False
         ):
             dist = self.actor_network.get_dist(tensordict)
-        loc = _normal_parts(dist)[0]
         batch_ndim = tensordict.ndim
+        first_key, first_leaf = action_leaves(dist)[0]  # validates every leaf (TypeError naming it)
+        loc = _normal_parts(first_leaf, first_key)[0]
         noise, point_weight = self.sampler.sample(
-            loc.shape[batch_ndim:].numel(), device=loc.device, dtype=loc.dtype
+            action_numel(dist, batch_ndim), device=loc.device, dtype=loc.dtype
         )
         n = noise.shape[0]
-        action, log_prob = reparameterize_at(dist, noise, batch_ndim)
+        leaf_actions, log_prob = reparameterize_leaves_at(dist, noise, batch_ndim)
+        # a composite actor's leaves sit under the action key, as SACLoss writes its sample
+        action_key = self.tensor_keys.action
+        prefix = (action_key,) if isinstance(action_key, str) else tuple(action_key)
+        actions = {unravel_key(prefix + leaf) if leaf else action_key: a for leaf, a in leaf_actions.items()}
 
-        min_q = self.actor_min_q(tensordict, {self.tensor_keys.action: action})
+        min_q = self.actor_min_q(tensordict, actions)
         if log_prob.shape != min_q.shape:
             raise RuntimeError(f"Losses shape mismatch: {log_prob.shape} and {min_q.shape}")
         w = point_weight.reshape(n, *([1] * batch_ndim))
@@ -488,7 +512,7 @@ class ATQSACLoss(SACLoss):
         """
         first = next(iter(actions.values()))
         n, out_dtype = first.shape[0], first.dtype
-        params = self._cached_detached_qvalue_params
+        params = self.qvalue_network_params.detach()  # as SACLoss's actor term (views, no copy)
         device = first.device
         cast = _autocast_dtype(device, self.actor_critic_dtype, next(iter(params.values(True, True))).dtype)
         call = self._loop_qnetworkN0 if self.actor_critic_call == "loop" else self._vmap_qnetworkN0

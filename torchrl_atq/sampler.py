@@ -245,9 +245,6 @@ class SobolNormalSampler(TensorDictModuleBase):
         self.total_evaluated += n_evaluated
         self.num_draws += 1
 
-    # TODO(remove with the loss's last caller): ATQSACLoss.actor_loss still calls the old name
-    _record = record_draw
-
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write the shared noise ``[*batch, n, dim]`` and weights ``[*batch, n]`` to ``tensordict``."""
         batch = tensordict.batch_size
