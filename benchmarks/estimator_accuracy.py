@@ -11,10 +11,11 @@ Three integrands ``h(x)`` (the gradient of an actor objective at one normal poin
     averaged over ``--states`` states of a MuJoCo task (``--env``, Hopper-v5 by default: ``d = 3``)
     collected by a uniformly random policy.
 ``trained``
-    The same for a trained actor and critics: loaded from ``--checkpoint`` if given, otherwise
-    trained here by ``--train-steps`` SAC gradient steps (``ATQSACLoss`` with ``estimator="sac"``,
-    i.e. TorchRL's SACLoss) on the random-policy transitions of the same task. The printed header
-    and the CSV say which one was measured.
+    The same for a trained actor and critics: those of a checkpoint of the online (or offline)
+    recipe, ``--checkpoint <run dir>`` (rebuilt by :func:`torchrl_atq.recipes.restore.load_loss`;
+    the task is the checkpoint's), e.g. of
+    ``python sota_scripts/atq_sac_online.py experiment=quickstart estimator=sac``. Measured only
+    with ``--checkpoint``; the printed header and the CSV name the checkpoint.
 
 For the network integrands the reference is the mean of ``--ref-sets`` independent estimates on
 ``2^--ref-level`` nested-scrambled Sobol' points; the script prints the reference's own estimated
@@ -40,17 +41,10 @@ replicates), ATQ vs plain QMC vs MC at equal mean cost, the error-tail statistic
 linear scrambles. Written under ``--out``: ``accuracy_<part>.csv``, ``slopes.csv``,
 ``equal_cost.csv`` and ``accuracy_<part>.png``.
 
-Checkpoint format (``--checkpoint PATH``): a ``torch.save``'d dict with ``"loss_state_dict"``
-(an ``ATQSACLoss``/``SACLoss`` ``state_dict()``, whose ``actor_network_params`` and
-``qvalue_network_params`` are used) or ``"actor"`` (actor ``state_dict``) and ``"qvalue"``
-(the loss's ``qvalue_network_params`` as a ``state_dict``), and ``"model"``: ``{"env": str,
-"num_cells": int, "depth": int, "activation": str, "num_qvalue_nets": int}`` for
-``recipes.models.make_sac_models``. The fallback writes its trained models in this format to
-``--out/trained_checkpoint.pt``.
-
 Run (the full study, ~5-10 min on one thread of a shared 2-core CPU)::
 
-    python benchmarks/estimator_accuracy.py --out outputs/estimator_accuracy
+    python sota_scripts/atq_sac_online.py experiment=quickstart estimator=sac hydra.run.dir=outputs/online_quick
+    python benchmarks/estimator_accuracy.py --checkpoint outputs/online_quick --out outputs/estimator_accuracy
     python benchmarks/estimator_accuracy.py --parts toy --toy-replicates 2048 --out /tmp/acc
 """
 from __future__ import annotations
@@ -59,16 +53,9 @@ import argparse
 import csv
 import math
 import os
-import sys
 import time
 
 import torch
-
-try:
-    import torchrl_atq  # noqa: F401
-except ImportError:  # run from a checkout without `pip install -e .`
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
 from tensordict import TensorDict
 
 from torchrl_atq.estimators import (
@@ -208,167 +195,34 @@ class ActorLossIntegrand:
 
 
 # ----------------------------------------------------------------------------- models and data
-def collect_random_transitions(env_id: str, steps: int, seed: int) -> TensorDict:
-    """Transitions of a uniformly random policy on a Gymnasium task (float32 TensorDict)."""
-    import gymnasium as gym
-    import numpy as np
+def random_policy_states(env_id: str, steps: int, seed: int) -> TensorDict:
+    """Observations (and actions) of a uniformly random policy on a task (a TorchRL rollout of the
+    recipes' env)."""
+    from torchrl_atq.recipes.envs import make_env
 
-    env = gym.make(env_id)
-    env.action_space.seed(seed)
-    obs, _ = env.reset(seed=seed)
-    rows = {k: [] for k in ("observation", "action", "reward", "next_observation", "terminated", "done")}
-    for _ in range(steps):
-        action = env.action_space.sample()
-        next_obs, reward, terminated, truncated, _ = env.step(action)
-        for k, v in zip(rows, (obs, action, reward, next_obs, terminated, terminated or truncated)):
-            rows[k].append(v)
-        obs = next_obs
-        if terminated or truncated:
-            obs, _ = env.reset()
+    env = make_env(env_id, seed=seed)
+    data = env.rollout(steps, break_when_any_done=False).select("observation", "action")
     env.close()
-    t = {k: torch.as_tensor(np.asarray(v)) for k, v in rows.items()}
-    n = steps
-    return TensorDict(
-        {
-            "observation": t["observation"].float(),
-            "action": t["action"].float(),
-            "next": {
-                "observation": t["next_observation"].float(),
-                "reward": t["reward"].float().reshape(n, 1),
-                "terminated": t["terminated"].bool().reshape(n, 1),
-                "done": t["done"].bool().reshape(n, 1),
-            },
-        },
-        batch_size=[n],
-    )
+    return data
 
 
-def action_spec_for(env_id: str):
-    import gymnasium as gym
-    from torchrl.data import Bounded
-
-    env = gym.make(env_id)
-    low = torch.as_tensor(env.action_space.low, dtype=torch.float32)
-    high = torch.as_tensor(env.action_space.high, dtype=torch.float32)
-    obs_dim = int(env.observation_space.shape[0])
-    env.close()
-    return obs_dim, Bounded(low, high, low.shape)
-
-
-def build_loss(model: dict, seed: int) -> ATQSACLoss:
-    """Actor, critics and an ``ATQSACLoss`` on a :class:`FixedPointsSampler` (``recipes.models``)."""
-    from torchrl_atq.recipes.models import make_sac_models
-
-    obs_dim, spec = action_spec_for(model["env"])
-    torch.manual_seed(seed)
-    actor, qvalue = make_sac_models(
-        obs_dim, spec, num_cells=int(model["num_cells"]), depth=int(model["depth"]),
-        activation=str(model["activation"]),
-    )
-    sampler = FixedPointsSampler(estimator="qmc", max_level=2, base_level=1)
-    loss = ATQSACLoss(
-        actor, qvalue, sampler=sampler, num_qvalue_nets=int(model["num_qvalue_nets"]),
-        loss_function="l2", delay_actor=False, delay_qvalue=True, alpha_init=1.0,
-    )
-    loss.make_value_estimator(gamma=0.99)
+def on_fixed_points(loss: ATQSACLoss) -> ATQSACLoss:
+    """``loss`` with a :class:`FixedPointsSampler`, so its actor term is evaluated on given points."""
+    loss.sampler = FixedPointsSampler(estimator="qmc", max_level=2, base_level=1)
     return loss
 
 
-def train_sac(loss: ATQSACLoss, data: TensorDict, steps: int, batch: int, lr: float, seed: int) -> dict:
-    """``steps`` SAC updates (``estimator="sac"``: TorchRL's SACLoss) on fixed transitions."""
-    from torchrl.objectives import SoftUpdate
+def random_loss(env_id: str, num_cells: int, depth: int, seed: int) -> ATQSACLoss:
+    """The recipes' actor, two critics and loss (``recipes.models``) at a seeded random initialisation."""
+    from torchrl_atq.recipes.envs import env_specs, make_env
+    from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
 
-    updater = SoftUpdate(loss, eps=0.995)
-    opt_actor = torch.optim.Adam(loss.actor_network_params.values(True, True), lr=lr)
-    opt_q = torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=lr)
-    opt_alpha = torch.optim.Adam([loss.log_alpha], lr=lr)
-    gen = torch.Generator().manual_seed(seed)
-    loss.sampler.estimator = "sac"
-    first = last = None
-    for step in range(steps):
-        idx = torch.randint(0, data.shape[0], (batch,), generator=gen)
-        out = loss(data[idx])
-        total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
-        for opt in (opt_actor, opt_q, opt_alpha):
-            opt.zero_grad()
-        total.backward()
-        for opt in (opt_actor, opt_q, opt_alpha):
-            opt.step()
-        updater.step()
-        stats = {k: float(out[k].detach()) for k in ("loss_actor", "loss_qvalue", "alpha")}
-        if step == 0:
-            first = stats
-        last = stats
-    loss.sampler.estimator = "qmc"
-    return {"first": first, "last": last}
-
-
-def _copy_flat(params, state: dict, what: str) -> None:
-    """Copy a flat ``{"a.b.c": tensor}`` state dict into a TensorDictParams (keys split on dots)."""
-    own = {".".join(k): v for k, v in params.items(True, True)}
-    missing = sorted(set(own) - set(state))
-    if missing:
-        raise KeyError(f"checkpoint {what!r} lacks {missing[:4]} (has {sorted(state)[:4]}...)")
-    for k, v in own.items():
-        if tuple(state[k].shape) != tuple(v.shape):
-            raise ValueError(f"checkpoint {what!r}[{k!r}] has shape {tuple(state[k].shape)}, the model {tuple(v.shape)}")
-        v.data.copy_(state[k])
-
-
-def read_checkpoint(path: str) -> dict:
-    """A checkpoint as ``{"loss_state_dict" | "actor"+"qvalue", "model", "source"}``.
-
-    ``path`` is either a ``torch.save``'d dict in the format of the module docstring, or a checkpoint
-    of the online/offline recipe (:mod:`torchrl_atq.recipes.checkpoint`: a ``step_N/`` directory, a
-    ``checkpoints/`` root or a run directory), whose ``state.pt["loss"]`` is the loss's state dict
-    and whose manifest metadata (``env.name``, ``network.*``) describes the models.
-    """
-    from pathlib import Path
-
-    p = Path(path)
-    if p.is_dir():
-        from torchrl_atq.recipes.checkpoint import find_checkpoint, read_manifest
-
-        ckpt_dir = find_checkpoint(p)
-        manifest = read_manifest(ckpt_dir)
-        meta = manifest.get("metadata", {})
-        state = torch.load(ckpt_dir / "state.pt", map_location="cpu", weights_only=True)
-        try:
-            model = {"env": meta["env.name"], "num_cells": meta["network.num_cells"],
-                     "depth": meta["network.depth"], "activation": meta["network.activation"],
-                     "num_qvalue_nets": meta["network.num_qvalue_nets"]}
-        except KeyError as err:
-            raise KeyError(f"recipe checkpoint {ckpt_dir} lacks the metadata {err} (env.name, network.*)") from None
-        if "loss" not in state:
-            raise KeyError(f"recipe checkpoint {ckpt_dir} holds no 'loss' state (it has {sorted(state)})")
-        return {"loss_state_dict": state["loss"], "model": model,
-                "source": f"online-recipe checkpoint {ckpt_dir} (step {manifest.get('step')}, "
-                          f"estimator {meta.get('estimator.kind', '?')})"}
-    ckpt = torch.load(p, map_location="cpu", weights_only=False)
-    if not isinstance(ckpt, dict):
-        raise TypeError(f"{path}: expected a dict, got {type(ckpt).__name__}")
-    ckpt.setdefault("source", f"checkpoint file {path}")
-    return ckpt
-
-
-def load_checkpoint(loss: ATQSACLoss, ckpt: dict) -> None:
-    """Load actor and critic parameters (and ``log_alpha`` if present) into ``loss``."""
-    if "loss_state_dict" in ckpt:
-        state = ckpt["loss_state_dict"]
-        _copy_flat(loss.actor_network_params, {k[len("actor_network_params."):]: v for k, v in state.items()
-                                                if k.startswith("actor_network_params.")}, "loss_state_dict")
-        _copy_flat(loss.qvalue_network_params, {k[len("qvalue_network_params."):]: v for k, v in state.items()
-                                                 if k.startswith("qvalue_network_params.")}, "loss_state_dict")
-        if "log_alpha" in state:
-            loss.log_alpha.data.copy_(state["log_alpha"])
-    elif "actor" in ckpt and "qvalue" in ckpt:
-        _copy_flat(loss.actor_network_params, ckpt["actor"], "actor")
-        _copy_flat(loss.qvalue_network_params, ckpt["qvalue"], "qvalue")
-        if "log_alpha" in ckpt:
-            loss.log_alpha.data.copy_(torch.as_tensor(ckpt["log_alpha"]))
-    else:
-        raise KeyError("checkpoint needs 'loss_state_dict', or 'actor' and 'qvalue' (see the module docstring).")
-    # (the detached critic copy the actor term uses shares storage with qvalue_network_params)
+    env = make_env(env_id)
+    specs = env_specs(env)
+    env.close()
+    torch.manual_seed(seed)
+    actor, qvalue = make_sac_models(specs["obs_dim"], specs["action_spec"], num_cells=num_cells, depth=depth)
+    return on_fixed_points(make_atq_loss(actor, qvalue, estimator="qmc", num_qvalue_nets=2, seed=seed))
 
 
 # ----------------------------------------------------------------------------- measurement
@@ -666,40 +520,25 @@ def build_integrand(part: str, args, data_cache: dict, gen_seed: int):
     if part == "toy":
         return ToyIntegrand()
     if "data" not in data_cache:
-        data_cache["data"] = collect_random_transitions(args.env, args.rollout_steps, args.seed)
+        data_cache["data"] = random_policy_states(args.env, args.rollout_steps, args.seed)
     data = data_cache["data"]
     g = torch.Generator().manual_seed(args.seed + 17)
     idx = torch.randperm(data.shape[0], generator=g)[: args.states]
     states = data[idx].select("observation")
     act_dim = int(data["action"].shape[-1])
-    model = {"env": args.env, "num_cells": args.num_cells, "depth": args.depth, "activation": "relu",
-             "num_qvalue_nets": 2}
     if part == "random":
-        loss = build_loss(model, gen_seed)
+        loss = random_loss(args.env, args.num_cells, args.depth, gen_seed)
         desc = (f"ATQSACLoss actor gradient at random initialisation ({args.env}, d={act_dim}, "
                 f"{args.depth}x{args.num_cells} MLPs, 2 critics, alpha=1, {args.states} random-policy states)")
         return ActorLossIntegrand(part, loss, states, desc, act_dim)
-    if args.checkpoint:
-        ckpt = read_checkpoint(args.checkpoint)
-        model = {**model, **ckpt.get("model", {})}
-        if model["env"] != args.env:  # the states must come from the checkpoint's task
-            raise ValueError(f"the checkpoint is for {model['env']}; pass --env {model['env']}")
-        loss = build_loss(model, gen_seed)
-        load_checkpoint(loss, ckpt)
-        source = ckpt["source"]
-    else:
-        loss = build_loss(model, gen_seed)
-        t0 = time.perf_counter()
-        info = train_sac(loss, data, args.train_steps, args.train_batch, args.train_lr, args.seed)
-        source = (f"trained here: {args.train_steps} SAC steps (batch {args.train_batch}, lr {args.train_lr}) on "
-                  f"{args.rollout_steps} random-policy transitions, {time.perf_counter() - t0:.0f} s; "
-                  f"loss_qvalue {info['first']['loss_qvalue']:.3g} -> {info['last']['loss_qvalue']:.3g}, "
-                  f"alpha {info['last']['alpha']:.3g}")
-        if args.out:
-            torch.save({"loss_state_dict": loss.state_dict(), "model": model},
-                       os.path.join(args.out, "trained_checkpoint.pt"))
-    desc = (f"ATQSACLoss actor gradient, trained actor/critics ({source}); {args.env}, "
-            f"d={act_dim}, {model['depth']}x{model['num_cells']} MLPs, {args.states} states")
+    from torchrl_atq.recipes.restore import load_loss
+
+    loss, ckpt = load_loss(args.checkpoint)
+    on_fixed_points(loss)
+    net = ckpt.setting
+    desc = (f"ATQSACLoss actor gradient, trained actor/critics ({ckpt.describe()}, alpha "
+            f"{float(loss.log_alpha.detach().exp()):.3g}); d={act_dim}, {net('network.depth')}x{net('network.num_cells')} MLPs, "
+            f"{net('network.num_qvalue_nets')} critics, {args.states} random-policy states")
     return ActorLossIntegrand(part, loss, states, desc, act_dim)
 
 
@@ -707,7 +546,8 @@ def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="outputs/estimator_accuracy", help="directory for CSVs and PNGs")
-    p.add_argument("--parts", default="toy,random,trained", help=f"comma list of {PARTS}")
+    p.add_argument("--parts", default=None,
+                   help=f"comma list of {PARTS}; default toy,random, and trained when --checkpoint is given")
     p.add_argument("--max-level", type=int, default=10, help="M: point sets of 2^M; ATQ's max level")
     p.add_argument("--replicates", type=int, default=64, help="independent point sets (network parts)")
     p.add_argument("--toy-replicates", type=int, default=1024, help="independent point sets (toy)")
@@ -717,23 +557,34 @@ def parse_args(argv=None):
     p.add_argument("--scrambles", default="owen,lms,shift", help="Sobol' randomizations measured")
     p.add_argument("--ref-level", type=int, default=14, help="reference: 2^ref-level nested-scrambled points")
     p.add_argument("--ref-sets", type=int, default=2, help="independent reference sets averaged")
-    p.add_argument("--env", default="Hopper-v5")
+    p.add_argument("--env", default=None, help="task of the states (default: the checkpoint's, else Hopper-v5)")
     p.add_argument("--states", type=int, default=32, help="states averaged in h (eq. 6)")
     p.add_argument("--num-cells", type=int, default=64)
     p.add_argument("--depth", type=int, default=2)
     p.add_argument("--rollout-steps", type=int, default=5000, help="random-policy transitions collected")
-    p.add_argument("--train-steps", type=int, default=500, help="SAC steps of the fallback 'trained' models")
-    p.add_argument("--train-batch", type=int, default=128)
-    p.add_argument("--train-lr", type=float, default=1e-3)
-    p.add_argument("--checkpoint", default=None, help="trained actor/critic (format: module docstring)")
+    p.add_argument("--checkpoint", default=None,
+                   help="trained actor/critics: a run (or checkpoint) of sota_scripts/atq_sac_online.py / atq_sac_offline.py")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--no-plot", action="store_true")
     args = p.parse_args(argv)
-    args.parts = [s for s in args.parts.split(",") if s]
+    default_parts = "toy,random" + (",trained" if args.checkpoint else "")
+    args.parts = [s for s in (args.parts or default_parts).split(",") if s]
     for part in args.parts:
         if part not in PARTS:
             p.error(f"unknown part {part!r}; accepted: {', '.join(PARTS)}")
+    if "trained" in args.parts and not args.checkpoint:
+        p.error("the 'trained' part needs --checkpoint: a run of the online recipe, e.g. "
+                "python sota_scripts/atq_sac_online.py experiment=quickstart estimator=sac "
+                "hydra.run.dir=outputs/online_quick, then --checkpoint outputs/online_quick")
+    if args.checkpoint:
+        from torchrl_atq.recipes.restore import read_recipe_checkpoint
+
+        env = read_recipe_checkpoint(args.checkpoint).env_id
+        if args.env not in (None, env):  # the states must come from the checkpoint's task
+            p.error(f"--env {args.env}: the checkpoint {args.checkpoint} is for {env}")
+        args.env = env
+    args.env = args.env or "Hopper-v5"
     args.level_decays = [float(s) for s in args.level_decays.split(",") if s]
     args.scrambles = [s for s in args.scrambles.split(",") if s]
     if "owen" not in args.scrambles:

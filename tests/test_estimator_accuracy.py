@@ -94,52 +94,45 @@ def test_block_gradients_equal_the_losss_own_atq_gradient():
         assert float((via_blocks - direct).norm()) <= 64 * EPS32 * scale
 
 
-def test_checkpoint_round_trip(tmp_path):
-    model = {"env": "InvertedPendulum-v5", "num_cells": 8, "depth": 1, "activation": "relu", "num_qvalue_nets": 2}
-    a = acc.build_loss(model, seed=1)
-    b = acc.build_loss(model, seed=2)
-    with torch.no_grad():
-        a.log_alpha.fill_(-1.5)
-    first = next(iter(a.actor_network_params.keys(True, True)))
-    assert not torch.equal(a.actor_network_params.get(first), b.actor_network_params.get(first))
-    path = tmp_path / "ckpt.pt"
-    torch.save({"loss_state_dict": a.state_dict(), "model": model}, path)
-    acc.load_checkpoint(b, torch.load(path, weights_only=False))
-    for x, y in ((a.actor_network_params, b.actor_network_params), (a.qvalue_network_params, b.qvalue_network_params)):
-        assert all(torch.equal(x.get(k), y.get(k)) for k in x.keys(True, True))
-    assert float(b.log_alpha.detach()) == -1.5
-    # the other accepted format: flat state dicts of the two parameter sets
-    c = acc.build_loss(model, seed=3)
-    flat = lambda p: {".".join(k): v for k, v in p.items(True, True)}  # noqa: E731
-    acc.load_checkpoint(c, {"actor": flat(a.actor_network_params), "qvalue": flat(a.qvalue_network_params)})
-    assert all(torch.equal(a.qvalue_network_params.get(k), c.qvalue_network_params.get(k))
-               for k in a.qvalue_network_params.keys(True, True))
-    with pytest.raises(KeyError):
-        acc.load_checkpoint(c, {"actor": {}})
-    # a checkpoint of the recipes (torchrl_atq.recipes.checkpoint), found from its run directory
-    from torchrl_atq.recipes.checkpoint import Checkpointer
-
-    meta = {"env.name": model["env"], "network.num_cells": 8, "network.depth": 1, "network.activation": "relu",
-            "network.num_qvalue_nets": 2, "estimator.kind": "atq"}
-    Checkpointer(tmp_path / "run" / "checkpoints", metadata=meta).save(10, {"loss": a})
-    ckpt = acc.read_checkpoint(str(tmp_path / "run"))
-    assert ckpt["model"] == model and "step 10" in ckpt["source"]
-    d = acc.build_loss(ckpt["model"], seed=4)
-    acc.load_checkpoint(d, ckpt)
-    assert all(torch.equal(a.actor_network_params.get(k), d.actor_network_params.get(k))
-               for k in a.actor_network_params.keys(True, True))
+def test_trained_part_uses_the_online_recipes_checkpoint(online_sac_run):
+    """--checkpoint <run dir>: the env comes from the checkpoint, the actor and critics are the
+    checkpoint's weights (recipes.restore.load_loss), evaluated on fixed points."""
+    args = acc.parse_args(["--checkpoint", str(online_sac_run), "--rollout-steps", "50", "--states", "4"])
+    assert args.env == "InvertedPendulum-v5" and args.parts == ["toy", "random", "trained"]
+    integrand = acc.build_integrand("trained", args, {}, gen_seed=0)
+    saved = torch.load(online_sac_run / "checkpoints" / "step_000000000300" / "state.pt", weights_only=True)["loss"]
+    loss = integrand.loss
+    assert isinstance(loss.sampler, acc.FixedPointsSampler)
+    for prefix, params in (("actor_network_params", loss.actor_network_params),
+                           ("qvalue_network_params", loss.qvalue_network_params)):
+        for key, value in params.items(True, True):
+            assert torch.equal(value.data, saved[".".join((prefix, *key))]), key
+    assert torch.equal(loss.log_alpha.data, saved["log_alpha"])
+    assert "online checkpoint" in integrand.description and "step 300" in integrand.description
+    # the states are InvertedPendulum's; a gradient at the checkpoint's weights is finite and nonzero
+    g = integrand.gradient_sum(torch.randn(4, 1, dtype=torch.float64))
+    assert torch.isfinite(g).all() and float(g.abs().sum()) > 0
 
 
-def test_tiny_benchmark_run(tmp_path):
+def test_trained_part_needs_a_recipe_checkpoint(online_sac_run, capsys):
+    with pytest.raises(SystemExit):
+        acc.parse_args(["--parts", "trained"])
+    assert "the 'trained' part needs --checkpoint: a run of the online recipe" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        acc.parse_args(["--checkpoint", str(online_sac_run), "--env", "Hopper-v5"])
+    assert "is for InvertedPendulum-v5" in capsys.readouterr().err
+    assert acc.parse_args([]).parts == ["toy", "random"]
+
+
+def test_tiny_benchmark_run(tmp_path, online_sac_run):
     M, toy_reps = 4, 128
     out = acc.main([
         "--out", str(tmp_path), "--max-level", str(M), "--replicates", "4", "--toy-replicates", str(toy_reps),
-        "--groups", "2", "--ref-level", "7", "--ref-sets", "2", "--env", "InvertedPendulum-v5",
-        "--states", "4", "--num-cells", "8", "--depth", "1", "--rollout-steps", "200", "--train-steps", "5",
-        "--train-batch", "16",
+        "--groups", "2", "--ref-level", "7", "--ref-sets", "2", "--checkpoint", str(online_sac_run),
+        "--states", "4", "--num-cells", "8", "--depth", "1", "--rollout-steps", "200",
     ])
     for f in ("accuracy_toy.csv", "accuracy_random.csv", "accuracy_trained.csv", "slopes.csv", "equal_cost.csv",
-              "accuracy_toy.png", "accuracy_random.png", "accuracy_trained.png", "trained_checkpoint.pt"):
+              "accuracy_toy.png", "accuracy_random.png", "accuracy_trained.png"):
         assert (tmp_path / f).stat().st_size > 0, f
     rows = {(r["part"], r["estimator"], r["points"], r["level_decay"], r["level"]): r for r in out["rows"]}
     for part in ("toy", "random", "trained"):
