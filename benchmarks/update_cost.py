@@ -1,35 +1,41 @@
-"""Cost of one full SAC update: TorchRL's SACLoss vs ATQSACLoss with n shared points.
+"""Cost of one full SAC update: plain PyTorch, TorchRL's SACLoss, and the recipes' update step
+(:class:`torchrl_atq.recipes.update.SACUpdate`) with SAC and with ATQSACLoss at n shared points,
+in fp32 and bf16 (``actor_critic_dtype``), for 2 and 10 critics, plus the matmul ceiling.
 
-For each n in --points, times a full update (loss forward, backward, Adam step, soft target
-update) on a batch of --batch states with 2 critics of 256x256 (HalfCheetah sizes: 17-dim
-observations, 6-dim actions). ATQSACLoss runs the plain-QMC kind with n = 2^b points so that n is
-fixed (the two-level kinds draw n at random; their cost at a given n is the same), once with
-each critic-call path of the actor term (``actor_critic_call="vmap"`` and ``"loop"``). It also
-reports the sampler's share of the ATQ step and the achieved GFLOP/s of the critic evaluation on
-the [n, N] actor batch against a plain matmul of the same shape measured in the same run.
-
-Goals (issue 2): sampler share <= 5% at n >= 64; ATQ at n = 1 <= 1.1x SACLoss; time growing no
-faster than linearly in n.
+A full update = loss forward + backward + Adam step + soft target update, batch --batch states,
+HalfCheetah sizes (17-dim observations, 6-dim actions), actor and critics 256x256. ATQSACLoss runs the
+plain-QMC kind with n = 2^b points (n fixed; the two-level kinds cost the same at the same n).
+Every configuration is built first and then timed in interleaved rounds (one update of each per
+round), so that the ratios compare updates made under the same load on a shared machine; the table
+gives medians over rounds and the ratio to the SACLoss update of the same round.
 
 Usage::
 
-    python benchmarks/update_cost.py --points 1 16 64 256 --repeats 10 --out benchmarks/results
+    python benchmarks/update_cost.py --critics 2 10 --points 1 16 64 256 1024 --rounds 7 --out benchmarks/results
+    python benchmarks/update_cost.py --chunk-sweep 1024 2048 4096 8192 16384 0 --points 64 256 1024
+    python benchmarks/update_cost.py --memory --points 1024            # peak RSS added by the actor term
+    python benchmarks/update_cost.py --compile --points 16             # torch.compile: compile time and speedup
 
-Prints a table and writes ``update_cost.csv`` under --out.
+Prints tables and writes ``update_cost.csv`` (and ``chunk_sweep.csv``, ``memory.csv``,
+``compile.csv``) under --out. Goals are printed as measured, never asserted.
 """
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import math
 import os
 import platform
+import resource
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
 
 import torch
+import torch.nn.functional as F
 from tensordict import TensorDict
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
@@ -38,6 +44,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from torchrl_atq import ATQSACLoss, SobolNormalSampler
+from torchrl_atq.recipes.update import SACUpdate
 
 OBS, ACT, CELLS = 17, 6, 256
 
@@ -68,25 +75,72 @@ def make_batch(n, device):
          ("next", "terminated"): torch.zeros(n, 1, dtype=torch.bool)}, [n], device=device)
 
 
-def sync(device):
-    if device.type == "cuda":
-        torch.cuda.synchronize()
+# ---------------------------------------------------------------------- plain PyTorch SAC (CleanRL style)
+class PlainSAC:
+    """CleanRL's ``sac_continuous_action.py`` update without TorchRL: the same sizes, one actor and
+    ``critics`` Q networks, the actor and alpha updated every step, Polyak targets (foreach lerp)."""
+
+    def __init__(self, critics: int, device):
+        def mlp(i, o):
+            return nn.Sequential(nn.Linear(i, CELLS), nn.ReLU(), nn.Linear(CELLS, CELLS), nn.ReLU(),
+                                 nn.Linear(CELLS, o)).to(device)
+
+        self.actor = mlp(OBS, 2 * ACT)
+        self.qs = [mlp(OBS + ACT, 1) for _ in range(critics)]
+        self.targets = [copy.deepcopy(q) for q in self.qs]
+        self.log_alpha = torch.zeros(1, device=device, requires_grad=True)
+        self.q_params = [p for q in self.qs for p in q.parameters()]
+        self.t_params = [p for q in self.targets for p in q.parameters()]
+        self.q_opt = torch.optim.Adam(self.q_params, lr=3e-4)
+        self.a_opt = torch.optim.Adam(self.actor.parameters(), lr=3e-4)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=3e-4)
+
+    def sample(self, obs):
+        loc, log_std = self.actor(obs).chunk(2, -1)
+        std = F.softplus(log_std) + 1e-4
+        u = loc + std * torch.randn_like(loc)
+        a = torch.tanh(u)
+        logp = (-0.5 * ((u - loc) / std) ** 2 - std.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
+        logp = logp - (2 * (math.log(2) - u - F.softplus(-2 * u))).sum(-1)
+        return a, logp
+
+    def step(self, td):
+        obs, act, nobs = td["observation"], td["action"], td["next", "observation"]
+        rew, done = td["next", "reward"].squeeze(-1), td["next", "terminated"].squeeze(-1).float()
+        alpha = self.log_alpha.exp().detach()
+        with torch.no_grad():
+            na, nlogp = self.sample(nobs)
+            x = torch.cat([nobs, na], -1)
+            nq = torch.stack([t(x).squeeze(-1) for t in self.targets]).min(0).values - alpha * nlogp
+            y = rew + 0.99 * (1 - done) * nq
+        x = torch.cat([obs, act], -1)
+        q_loss = sum(F.mse_loss(q(x).squeeze(-1), y) for q in self.qs)
+        self.q_opt.zero_grad()
+        q_loss.backward()
+        self.q_opt.step()
+        a, logp = self.sample(obs)
+        x = torch.cat([obs, a], -1)
+        min_q = torch.stack([q(x).squeeze(-1) for q in self.qs]).min(0).values
+        a_loss = (alpha * logp - min_q).mean()
+        self.a_opt.zero_grad()
+        a_loss.backward()
+        self.a_opt.step()
+        alpha_loss = (-self.log_alpha.exp() * (logp.detach() - ACT)).mean()
+        self.alpha_opt.zero_grad()
+        alpha_loss.backward()
+        self.alpha_opt.step()
+        with torch.no_grad():
+            torch._foreach_lerp_(self.t_params, self.q_params, 0.005)
 
 
-def time_it(fn, repeats, warmup, device):
-    for _ in range(warmup):
-        fn()
-    sync(device)
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        sync(device)
-        out.append(time.perf_counter() - t0)
-    return statistics.median(out) * 1e3, min(out) * 1e3
+# ---------------------------------------------------------------------- configurations
+def sacloss_step(actor, qvalue, critics, batch):
+    """TorchRL's SACLoss with one Adam over loss.parameters() and SoftUpdate (the sota-implementations way)."""
+    loss = SACLoss(actor, qvalue, num_qvalue_nets=critics)
+    loss.make_value_estimator(gamma=0.99)
+    optim = torch.optim.Adam(loss.parameters(), lr=3e-4)
+    updater = SoftUpdate(loss, eps=0.995)
 
-
-def update_step(loss, optim, updater, batch):
     def step():
         out = loss(batch)
         optim.zero_grad(set_to_none=True)
@@ -96,102 +150,217 @@ def update_step(loss, optim, updater, batch):
     return step
 
 
-def critic_flops(rows):
-    # forward of an MLP (OBS+ACT) -> 256 -> 256 -> 1, 2 flops per multiply-add, per critic
-    return 2 * rows * ((OBS + ACT) * CELLS + CELLS * CELLS + CELLS)
+def atq_loss(actor, qvalue, critics, n, dtype=None, chunk_rows="auto", estimator="qmc"):
+    b = int(math.log2(n))
+    sampler = SobolNormalSampler(estimator=estimator, max_level=max(b + 1, 1), base_level=b)
+    loss = ATQSACLoss(actor, qvalue, sampler=sampler, num_qvalue_nets=critics, actor_critic_dtype=dtype,
+                      actor_chunk_rows=chunk_rows)
+    loss.make_value_estimator(gamma=0.99)
+    return loss
+
+
+def recipe_step(loss, batch, **kwargs):
+    update = SACUpdate(loss, **kwargs)
+    return lambda: update(batch)
+
+
+def time_rounds(configs: dict, rounds: int, warmup: int) -> dict:
+    """Median and min ms of each config over interleaved rounds (one call of each per round)."""
+    for fn in configs.values():
+        for _ in range(warmup):
+            fn()
+    times = {name: [] for name in configs}
+    for _ in range(rounds):
+        for name, fn in configs.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: (statistics.median(t) * 1e3, min(t) * 1e3, t) for name, t in times.items()}
+
+
+def matmul_gflops(rows, dtype, repeats=20):
+    x = torch.randn(rows, CELLS, dtype=dtype)
+    w = torch.randn(CELLS, CELLS, dtype=dtype)
+    for _ in range(3):
+        x @ w
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        x @ w
+    return 2 * rows * CELLS * CELLS / ((time.perf_counter() - t0) / repeats) / 1e9
+
+
+def write_csv(path, rows):
+    if not rows:
+        return
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    print(f"wrote {path}")
+
+
+def print_table(rows):
+    keys = list(rows[0])
+    print(" | ".join(f"{k:>12}" for k in keys))
+    for r in rows:
+        print(" | ".join(f"{str(r[k]):>12}" for k in keys), flush=True)
+
+
+# ---------------------------------------------------------------------- modes
+def main_cost(args, device, out):
+    rows = []
+    for critics in args.critics:
+        torch.manual_seed(0)
+        batch = make_batch(args.batch, device)
+        actor, qvalue = make_modules(device)
+        plain = PlainSAC(critics, device)
+        configs = {
+            "plain_pytorch_sac": lambda: plain.step(batch),
+            "torchrl_sacloss": sacloss_step(actor, qvalue, critics, batch),
+            "recipe_sac": recipe_step(atq_loss(actor, qvalue, critics, 1, estimator="sac"), batch),
+        }
+        for n in args.points:
+            for dtype in args.dtypes:
+                dt = None if dtype == "float32" else dtype
+                configs[f"atq_n{n}_{dtype}"] = recipe_step(atq_loss(actor, qvalue, critics, n, dt), batch)
+        rounds = args.rounds if critics <= 2 else max(3, args.rounds // 2)
+        res = time_rounds(configs, rounds, args.warmup)
+        sac_rounds = res["torchrl_sacloss"][2]
+        plain_ms = res["plain_pytorch_sac"][0]
+        for name, (med, mn, ts) in res.items():
+            ratio = statistics.median(t / s for t, s in zip(ts, sac_rounds))
+            n = int(name.split("_n")[1].split("_")[0]) if name.startswith("atq_n") else 1
+            rows.append({"critics": critics, "update": name, "n": n, "update_ms": round(med, 2),
+                         "min_ms": round(mn, 2), "x_sacloss": round(ratio, 3),
+                         "x_plain": round(med / plain_ms, 3), "rounds": rounds})
+        print_table([r for r in rows if r["critics"] == critics])
+    ceil = []
+    for rows_n in sorted({args.batch * n for n in args.points} | {4096}):
+        ceil.append({"rows": rows_n, "fp32_gflops": round(matmul_gflops(rows_n, torch.float32), 1),
+                     "bf16_gflops": round(matmul_gflops(rows_n, torch.bfloat16), 1)})
+    print("\nmatmul ceiling [rows, 256] x [256, 256]:")
+    print_table(ceil)
+    write_csv(out / "update_cost.csv", rows)
+    write_csv(out / "matmul_ceiling.csv", ceil)
+    print("\nGoals (one thread, ratios to TorchRL SACLoss in the same rounds):")
+    goals = {16: 1.3, 64: 2.5, 256: 8.0, 1024: 30.0}
+    for r in rows:
+        if r["critics"] == 2 and r["update"].startswith("atq_n") and r["n"] in goals:
+            print(f"  {r['update']}: {r['x_sacloss']:.2f}x SACLoss (goal <= {goals[r['n']]})")
+        if r["update"] == "recipe_sac":
+            print(f"  recipe sac update ({r['critics']} critics): {r['x_plain']:.2f}x plain PyTorch SAC (goal <= 1.0)")
+
+
+def main_chunk_sweep(args, device, out):
+    torch.manual_seed(0)
+    batch = make_batch(args.batch, device)
+    actor, qvalue = make_modules(device)
+    rows = []
+    for n in args.points:
+        for dtype in args.dtypes:
+            dt = None if dtype == "float32" else dtype
+            configs = {}
+            for c in args.chunk_sweep:
+                loss = atq_loss(actor, qvalue, args.critics[0], n, dt, chunk_rows=c or None)
+                configs[c] = recipe_step(loss, batch)
+            res = time_rounds(configs, args.rounds, args.warmup)
+            for c, (med, mn, _) in res.items():
+                rows.append({"n": n, "dtype": dtype, "chunk_rows": c or "none", "update_ms": round(med, 2),
+                             "min_ms": round(mn, 2)})
+            print_table([r for r in rows if r["n"] == n and r["dtype"] == dtype])
+    write_csv(out / "chunk_sweep.csv", rows)
+
+
+def memory_probe(n, dtype, chunk_rows, critics, batch_size):
+    """Peak RSS growth (MiB) of one update at n points over the peak after updates at n = 1."""
+    torch.manual_seed(0)
+    batch = make_batch(batch_size, torch.device("cpu"))
+    actor, qvalue = make_modules("cpu")
+    dt = None if dtype == "float32" else dtype
+    small = recipe_step(atq_loss(actor, qvalue, critics, 1, dt, chunk_rows), batch)
+    big = recipe_step(atq_loss(actor, qvalue, critics, n, dt, chunk_rows), batch)
+    for _ in range(3):
+        small()
+    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    big()
+    return (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base) / 1024
+
+
+def main_memory(args, out):
+    rows = []
+    for n in args.points:
+        for dtype in args.dtypes:
+            for chunk in ("auto", "none"):
+                cmd = [sys.executable, __file__, "--memory-probe", str(n), dtype, chunk, str(args.critics[0]),
+                       str(args.batch), "--threads", str(args.threads)]
+                mib = float(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.split()[-1])
+                rows.append({"n": n, "batch": args.batch, "critics": args.critics[0], "dtype": dtype,
+                             "chunk_rows": chunk, "peak_rss_added_mib": round(mib, 1)})
+                print(rows[-1], flush=True)
+    write_csv(out / "memory.csv", rows)
+
+
+def main_compile(args, device, out):
+    torch.manual_seed(0)
+    batch = make_batch(args.batch, device)
+    actor, qvalue = make_modules(device)
+    rows = []
+    cases = [("sac", 1, None)] + [("qmc", n, dt) for n in args.points for dt in args.dtypes]
+    for estimator, n, dtype in cases:
+        dt = None if dtype in (None, "float32") else dtype
+        eager = SACUpdate(atq_loss(actor, qvalue, args.critics[0], n, dt, estimator=estimator))
+        compiled = SACUpdate(atq_loss(actor, qvalue, args.critics[0], n, dt, estimator=estimator), compile=True)
+        t0 = time.perf_counter()
+        compiled(batch)
+        compile_s = time.perf_counter() - t0
+        res = time_rounds({"eager": lambda: eager(batch), "compiled": lambda: compiled(batch)}, args.rounds, 2)
+        saved = res["eager"][0] - res["compiled"][0]
+        rows.append({"estimator": estimator, "n": n, "dtype": dtype or "float32", "compile_s": round(compile_s, 1),
+                     "eager_ms": round(res["eager"][0], 2), "compiled_ms": round(res["compiled"][0], 2),
+                     "speedup": round(res["eager"][0] / res["compiled"][0], 3),
+                     "updates_to_pay_back": round(compile_s * 1e3 / saved) if saved > 0 else "never"})
+        print(rows[-1], flush=True)
+    write_csv(out / "compile.csv", rows)
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--points", type=int, nargs="+", default=[1, 16, 64, 256])
+    parser.add_argument("--points", type=int, nargs="+", default=[1, 16, 64, 256, 1024])
+    parser.add_argument("--critics", type=int, nargs="+", default=[2, 10])
+    parser.add_argument("--dtypes", nargs="+", default=["float32", "bfloat16"], choices=["float32", "bfloat16", "float16"])
     parser.add_argument("--batch", type=int, default=256)
-    parser.add_argument("--repeats", type=int, default=10)
-    parser.add_argument("--warmup", type=int, default=3)
+    parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--warmup", type=int, default=2)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--critics", type=int, default=2, help="ensemble size (SAC: 2; SAC-N: 10+)")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
     parser.add_argument("--out", default="benchmarks/results")
+    parser.add_argument("--chunk-sweep", type=int, nargs="+", help="rows per chunk to compare (0: no chunking)")
+    parser.add_argument("--memory", action="store_true", help="peak RSS added by the actor term (subprocesses)")
+    parser.add_argument("--memory-probe", nargs=5, help=argparse.SUPPRESS)
+    parser.add_argument("--compile", action="store_true", help="torch.compile of the update: compile time, speedup")
     args = parser.parse_args(argv)
     for n in args.points:
         if n < 1 or n & (n - 1):
             parser.error(f"--points must be powers of two, got {n}")
     torch.set_num_threads(args.threads)
+    if args.memory_probe:
+        n, dtype, chunk, critics, batch = args.memory_probe
+        print(memory_probe(int(n), dtype, None if chunk == "none" else chunk, int(critics), int(batch)))
+        return 0
     device = torch.device(args.device)
-    torch.manual_seed(0)
-    batch = make_batch(args.batch, device)
-    actor, qvalue = make_modules(device)
-
-    def build(cls, **kw):
-        loss = cls(actor, qvalue, num_qvalue_nets=args.critics, **kw)
-        loss.make_value_estimator(gamma=0.99)
-        optim = torch.optim.Adam(loss.parameters(), lr=3e-4)
-        return loss, optim, SoftUpdate(loss, eps=0.995)
-
-    sac, sac_opt, sac_upd = build(SACLoss)
-    sac_step = update_step(sac, sac_opt, sac_upd, batch)
-    sac_ms, sac_min = time_it(sac_step, args.repeats, args.warmup, device)
-    rows = []
-    print(f"device={device} threads={args.threads} batch={args.batch} critics={args.critics}x{CELLS}x{CELLS} "
-          f"torch={torch.__version__} cpu={platform.processor() or platform.machine()} "
-          f"load={os.getloadavg()[0]:.2f}")
-    print(f"SACLoss full update: {sac_ms:.2f} ms (median), {sac_min:.2f} ms (min)")
-    # SACLoss is re-timed next to every ATQ configuration (paired), so that x_sac compares runs
-    # made under the same load on this shared machine
-    header = ("n", "path", "update_ms", "update_min_ms", "sac_ms", "x_sac", "ms_per_point", "sampler_ms", "sampler_share",
-              "critic_gflops", "matmul_gflops")
-    print(" ".join(f"{h:>13}" for h in header))
-    for n in args.points:
-        b = int(math.log2(n))
-        for path in ("vmap", "loop"):
-            sampler = SobolNormalSampler(estimator="qmc", max_level=max(b + 1, 1), base_level=b)
-            loss, opt, upd = build(ATQSACLoss, sampler=sampler, actor_critic_call=path)
-            ms, ms_min = time_it(update_step(loss, opt, upd, batch), args.repeats, args.warmup, device)
-            pair_sac, _ = time_it(sac_step, args.repeats, 1, device)
-            s_ms, _ = time_it(lambda: sampler.sample(ACT, device=device), max(args.repeats, 20), 2, device)
-            # critic evaluation alone on the [n, N] actor batch (both critics, no grad)
-            td = batch.select("observation").expand(n, args.batch).clone()
-            td["action"] = torch.rand(n, args.batch, ACT, device=device) * 2 - 1
-            params = loss._cached_detached_qvalue_params
-            call = loss._loop_qnetworkN0 if path == "loop" else loss._vmap_qnetworkN0
-
-            def critic(td=td, params=params, call=call):
-                with torch.no_grad():
-                    call(td, params)
-
-            c_ms, _ = time_it(critic, args.repeats, 1, device)
-            rows_eval = n * args.batch
-            gflops = args.critics * critic_flops(rows_eval) / (c_ms * 1e-3) / 1e9
-            x = torch.randn(rows_eval, CELLS, device=device)
-            w = torch.randn(CELLS, CELLS, device=device)
-            m_ms, _ = time_it(lambda: x @ w, args.repeats, 1, device)
-            mm_gflops = 2 * rows_eval * CELLS * CELLS / (m_ms * 1e-3) / 1e9
-            row = dict(zip(header, (n, path, round(ms, 2), round(ms_min, 2), round(pair_sac, 2),
-                                    round(ms / pair_sac, 3), round(ms / n, 3), round(s_ms, 3),
-                                    round(s_ms / ms, 4), round(gflops, 2), round(mm_gflops, 2))))
-            rows.append(row)
-            print(" ".join(f"{v:>13}" for v in row.values()), flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with open(out / "update_cost.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=header)
-        writer.writeheader()
-        writer.writerows(rows)
-    # the goals, stated as measured (never asserted: this is a benchmark, not a test)
-    by = {(r["n"], r["path"]): r for r in rows}
-    best = {n: min(by[(n, p)]["update_ms"] for p in ("vmap", "loop")) for n in args.points}
-    print("\nGoals:")
-    if 1 in best:
-        ratio = min(by[(1, p)]["x_sac"] for p in ("vmap", "loop"))
-        print(f"  ATQ n=1 / SACLoss (paired) = {ratio:.2f} (goal <= 1.1)")
-    for n in args.points:
-        if n >= 64:
-            share = min(by[(n, p)]["sampler_share"] for p in ("vmap", "loop"))
-            print(f"  sampler share at n={n}: {100 * share:.2f}% (goal <= 5%)")
-    ns = sorted(best)
-    if len(ns) >= 2:
-        slope = (math.log(best[ns[-1]]) - math.log(best[ns[0]])) / (math.log(ns[-1]) - math.log(ns[0]))
-        print(f"  log-log slope of update time vs n ({ns[0]}..{ns[-1]}): {slope:.2f} (goal <= 1)")
-    print(f"wrote {out / 'update_cost.csv'}")
+    print(f"device={device} threads={args.threads} batch={args.batch} torch={torch.__version__} "
+          f"cpu={platform.processor() or platform.machine()} load={os.getloadavg()[0]:.2f}")
+    if args.chunk_sweep:
+        main_chunk_sweep(args, device, out)
+    elif args.memory:
+        main_memory(args, out)
+    elif args.compile:
+        main_compile(args, device, out)
+    else:
+        main_cost(args, device, out)
+    print(f"load at the end: {os.getloadavg()[0]:.2f}")
     return 0
 
 

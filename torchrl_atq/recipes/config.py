@@ -25,7 +25,7 @@ from collections.abc import Iterable
 from typing import Any
 
 from torchrl_atq.estimators import ESTIMATORS, MAX_LEVEL_LIMIT, TWO_LEVEL_ESTIMATORS
-from torchrl_atq.loss import ACTOR_CRITIC_CALLS
+from torchrl_atq.loss import ACTOR_CRITIC_CALLS, ACTOR_CRITIC_DTYPES
 from torchrl_atq.qmc import SCRAMBLES
 
 __all__ = [
@@ -212,6 +212,9 @@ def check_run_config(cfg, c: Checker) -> None:
     c.integer("env.max_level", cfg.env.max_level, 1, MAX_LEVEL_LIMIT)
     c.choice("loss.actor_critic_call", cfg.loss.actor_critic_call, ACTOR_CRITIC_CALLS)
     c.choice("loss.deactivate_vmap", cfg.loss.deactivate_vmap, (True, False))
+    c.choice("loss.actor_critic_dtype", cfg.loss.actor_critic_dtype, (None, *ACTOR_CRITIC_DTYPES))
+    if cfg.loss.actor_chunk_rows not in ("auto", None):
+        c.integer("loss.actor_chunk_rows", cfg.loss.actor_chunk_rows, 1)
     check_logger_backend(c, cfg.logger.backend)
 
 

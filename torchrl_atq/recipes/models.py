@@ -107,6 +107,8 @@ def make_atq_loss(
     seed: int | None = None,
     deactivate_vmap: bool = False,
     actor_critic_call: str = "auto",
+    actor_critic_dtype: str | None = None,
+    actor_chunk_rows: int | str | None = "auto",
     device: torch.device | str = "cpu",
 ) -> ATQSACLoss:
     """An :class:`~torchrl_atq.loss.ATQSACLoss` (``estimator="sac"`` is exactly TorchRL's SACLoss)
@@ -115,6 +117,8 @@ def make_atq_loss(
     The TD(0) value estimator is set with ``gamma``; ``target_entropy`` is SACLoss's ``"auto"``
     (minus the action dimension). ``deactivate_vmap`` and ``actor_critic_call`` choose how the
     critics are called (see :class:`~torchrl_atq.loss.ATQSACLoss`); they do not change the values.
+    ``actor_critic_dtype`` and ``actor_chunk_rows``: precision and chunking of the actor term's critic
+    evaluations (see :class:`~torchrl_atq.loss.ATQSACLoss`).
     """
     generator = None
     if seed is not None:
@@ -138,6 +142,8 @@ def make_atq_loss(
         alpha_init=alpha_init,
         deactivate_vmap=deactivate_vmap,
         actor_critic_call=actor_critic_call,
+        actor_critic_dtype=actor_critic_dtype,
+        actor_chunk_rows=actor_chunk_rows,
     )
     loss.make_value_estimator(gamma=gamma)
     return loss

@@ -1,0 +1,143 @@
+"""The one update step (torchrl_atq.recipes.update.SACUpdate) and that every script trains through it."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from torchrl.objectives import SoftUpdate
+
+from conftest import make_actor, make_batch, make_qvalue
+from torchrl_atq import ATQSACLoss, SobolNormalSampler
+from torchrl_atq.recipes.config import check_online_config
+from torchrl_atq.recipes.update import SACUpdate
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _loss(estimator="qmc", **kwargs):
+    torch.manual_seed(0)
+    actor = make_actor()
+    torch.manual_seed(1)
+    qvalue = make_qvalue()
+    sampler = SobolNormalSampler(estimator=estimator, max_level=4, base_level=3,
+                                 generator=torch.Generator().manual_seed(2))
+    loss = ATQSACLoss(actor, qvalue, sampler=sampler, num_qvalue_nets=2, **kwargs)
+    loss.make_value_estimator(gamma=0.99)
+    return loss
+
+
+def _params(loss):
+    return torch.cat([p.detach().flatten() for p in loss.parameters()] +
+                     [b.detach().flatten() for b in loss.buffers() if b.is_floating_point()])
+
+
+def _reference_update(loss, batch, lr, alpha_lr, max_grad_norm):
+    """What the online recipe did before SACUpdate: three Adams, clipping per group, SoftUpdate."""
+    actor_p = list(loss.actor_network_params.values(True, True))
+    critic_p = list(loss.qvalue_network_params.values(True, True))
+    opts = [torch.optim.Adam(actor_p, lr=lr, foreach=False), torch.optim.Adam(critic_p, lr=lr, foreach=False),
+            torch.optim.Adam([loss.log_alpha], lr=alpha_lr, foreach=False)]
+    updater = SoftUpdate(loss, eps=0.99)
+
+    def step():
+        out = loss(batch)
+        (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
+        for params in (actor_p, critic_p):
+            torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
+        for opt in opts:
+            opt.step()
+            opt.zero_grad(set_to_none=True)
+        updater.step()
+    return step
+
+
+@pytest.mark.parametrize("estimator", ["sac", "qmc"])
+def test_same_trajectory_as_three_optimizers(estimator):
+    batch = make_batch((16,))
+    a, b = _loss(estimator), _loss(estimator)
+    reference = _reference_update(a, batch, lr=1e-2, alpha_lr=3e-2, max_grad_norm=0.5)
+    update = SACUpdate(b, lr=1e-2, alpha_lr=3e-2, max_grad_norm=0.5, target_update_polyak=0.99, adam="for_loop")
+    for seed in range(3):
+        torch.manual_seed(seed)
+        reference()
+        torch.manual_seed(seed)
+        update(batch)
+    assert torch.equal(_params(a), _params(b))  # per-parameter Adam: one optimizer or three, the same numbers
+    assert update.num_updates == 3
+
+
+def test_fused_and_foreach_adam_agree_with_the_loop():
+    batch = make_batch((16,))
+    finals = []
+    for adam in ("for_loop", "foreach", "fused"):
+        loss = _loss()
+        update = SACUpdate(loss, lr=1e-2, adam=adam)
+        for seed in range(3):
+            torch.manual_seed(seed)
+            update(batch)
+        finals.append(_params(loss))
+    torch.testing.assert_close(finals[1], finals[0], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(finals[2], finals[0], rtol=1e-5, atol=1e-6)
+
+
+def test_clipping_is_per_group_and_state_round_trips():
+    batch = make_batch((16,))
+    loss = _loss()
+    update = SACUpdate(loss, lr=1e-3, max_grad_norm=1e-3)
+    update(batch)
+    for params in (update.actor_params, update.critic_params):
+        norm = torch.linalg.vector_norm(torch.stack([p.grad.norm() for p in params]))
+        assert norm <= 1e-3 * (1 + 1e-5)
+    assert [g["name"] for g in update.optimizer.param_groups] == ["actor", "critic", "alpha"]
+    other = SACUpdate(_loss(), lr=1e-3)
+    other.load_state_dict(update.state_dict())
+    assert other.optimizer.state_dict()["state"][0]["step"] == 1
+
+
+def test_bad_arguments():
+    loss = _loss()
+    with pytest.raises(ValueError, match="adam must be one of 'fused', 'foreach', 'for_loop'"):
+        SACUpdate(loss, adam="sgd")
+    with pytest.raises(ValueError, match="alpha_lr must be > 0"):
+        SACUpdate(loss, alpha_lr=-1.0)
+    with pytest.raises(ValueError, match="max_grad_norm must be None or > 0"):
+        SACUpdate(loss, max_grad_norm=0.0)
+
+
+def test_recipe_config_checks_the_precision_keys():
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("online", overrides=["loss.actor_critic_dtype=int8", "loss.actor_chunk_rows=0"])
+    with pytest.raises(ValueError) as err:
+        check_online_config(cfg)
+    assert "loss.actor_critic_dtype" in str(err.value) and "bfloat16" in str(err.value)
+    assert "loss.actor_chunk_rows" in str(err.value)
+
+
+def test_every_script_trains_through_the_one_update_step():
+    """No script or benchmark builds its own optimizer + backward loop (the plain-PyTorch reference
+    SAC and the bare-SACLoss row of the cost benchmark are the deliberate exceptions)."""
+    allowed = {"benchmarks/update_cost.py": {"PlainSAC", "sacloss_step"}}
+    # a bare TorchRL SACLoss loop with no project code, kept as the reference the recipe is checked against
+    references = {"benchmarks/reference_sac_loop.py"}
+    offenders = []
+    for path in sorted([*ROOT.glob("sota_scripts/*.py"), *ROOT.glob("benchmarks/*.py")]):
+        text = path.read_text()
+        rel = str(path.relative_to(ROOT))
+        if rel in references or re.search(r"torch\.optim\.|\bAdam\(", text) is None:
+            continue
+        if rel in allowed:
+            # each optimizer is inside one of the allowed reference implementations
+            blocks = re.split(r"\n(?=class |def )", text)
+            for block in blocks:
+                if re.search(r"torch\.optim\.", block):
+                    name = re.match(r"(?:class|def) (\w+)", block)
+                    if name is None or name.group(1) not in allowed[rel]:
+                        offenders.append(rel)
+            continue
+        offenders.append(rel)
+    assert not offenders, f"build optimizers through torchrl_atq.recipes.update.SACUpdate instead: {offenders}"
+    for script in ("sota_scripts/atq_sac_online.py", "sota_scripts/atq_sac_offline.py"):
+        assert "SACUpdate(" in (ROOT / script).read_text(), script

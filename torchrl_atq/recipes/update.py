@@ -1,0 +1,141 @@
+"""ONE gradient update for every script and benchmark: loss, backward, clipping, Adam, soft update.
+
+The online and offline recipes, the dataset maker and the benchmarks all train through
+:class:`SACUpdate`, so a training detail (zeroing, clipping, optimizer grouping, precision,
+compile) is changed in one place. What it does per call:
+
+1. ``loss(batch)`` (an :class:`~torchrl_atq.loss.ATQSACLoss`, or any SACLoss-like loss whose
+   outputs named ``loss_*`` are summed);
+2. gradients zeroed (``set_to_none``), one backward of the summed losses;
+3. optional gradient-norm clipping, the actor's and the critics' parameters clipped separately;
+4. one Adam step over three parameter groups (actor, critics, log-alpha) with their own learning
+   rates: a single optimizer, measured faster than three (``benchmarks/update_cost.py``);
+5. the soft (Polyak) update of the target critics (TorchRL's :class:`~torchrl.objectives.SoftUpdate`).
+
+Examples:
+    >>> import torch
+    >>> from torchrl.data import Bounded
+    >>> from tensordict import TensorDict
+    >>> from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
+    >>> spec = Bounded(-torch.ones(2), torch.ones(2), (2,))
+    >>> actor, qvalue = make_sac_models(3, spec, num_cells=16)
+    >>> loss = make_atq_loss(actor, qvalue, estimator="qmc", max_level=3, base_level=2, seed=0)
+    >>> update = SACUpdate(loss, lr=1e-3, max_grad_norm=10.0)
+    >>> batch = TensorDict({"observation": torch.randn(8, 3), "action": spec.rand((8,)),
+    ...     ("next", "observation"): torch.randn(8, 3), ("next", "reward"): torch.randn(8, 1),
+    ...     ("next", "done"): torch.zeros(8, 1, dtype=torch.bool),
+    ...     ("next", "terminated"): torch.zeros(8, 1, dtype=torch.bool)}, [8])
+    >>> out = update(batch)
+    >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+    ['loss_actor', 'loss_alpha', 'loss_qvalue']
+    >>> update.num_updates, out["loss_actor"].requires_grad
+    (1, False)
+"""
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.objectives import SoftUpdate
+
+__all__ = ["ADAM_IMPLEMENTATIONS", "SACUpdate"]
+
+#: accepted values of ``SACUpdate(adam=...)``: torch's fused CPU/CUDA kernel, the multi-tensor
+#: (foreach) path, or the per-parameter loop
+ADAM_IMPLEMENTATIONS = ("fused", "foreach", "for_loop")
+
+
+class SACUpdate:
+    """One SAC / ATQ-SAC gradient update: forward, backward, clipping, Adam, soft target update.
+
+    Args:
+        loss: the loss module (``ATQSACLoss`` or ``SACLoss``); its outputs named ``loss_*`` are
+            summed and differentiated once.
+
+    Keyword Args:
+        lr (float): learning rate of the actor and the critics (default 3e-4).
+        actor_lr, critic_lr (float, optional): override ``lr`` for the actor / the critics
+            (the offline recipe's SAC-N setting).
+        alpha_lr (float, optional): learning rate of ``log_alpha`` (default: ``lr``).
+        weight_decay (float): Adam weight decay of the actor and critics (never of log-alpha).
+        adam_eps (float): Adam's epsilon (all groups).
+        max_grad_norm (float, optional): clip the gradient norm of the actor's and of the
+            critics' parameters, each group separately. ``None``: no clipping.
+        target_update_polyak (float): ``eps`` of :class:`~torchrl.objectives.SoftUpdate`
+            (target <- eps * target + (1 - eps) * online).
+        adam (str): ``"fused"`` (default; torch's fused kernel, the fastest measured on the
+            CPU), ``"foreach"`` or ``"for_loop"``. Same values up to rounding.
+        compile (bool): ``torch.compile`` the update (default False; see docs/RESULTS.md for
+            what it costs and saves on the CPU). compile_mode (str, optional): its ``mode``.
+
+    Attributes:
+        optimizer (torch.optim.Adam): the single optimizer (groups ``actor``, ``critic``,
+            ``alpha``, in this order); checkpoint it with :meth:`state_dict`.
+        target_updater (SoftUpdate): the target-network updater.
+        num_updates (int): updates done by this object (not checkpointed: the run state counts).
+    """
+
+    def __init__(
+        self,
+        loss,
+        *,
+        lr: float = 3e-4,
+        actor_lr: float | None = None,
+        critic_lr: float | None = None,
+        alpha_lr: float | None = None,
+        weight_decay: float = 0.0,
+        adam_eps: float = 1e-8,
+        max_grad_norm: float | None = None,
+        target_update_polyak: float = 0.995,
+        adam: str = "fused",
+        compile: bool = False,
+        compile_mode: str | None = None,
+    ) -> None:
+        if adam not in ADAM_IMPLEMENTATIONS:
+            raise ValueError(f"adam must be one of {', '.join(map(repr, ADAM_IMPLEMENTATIONS))}, got {adam!r}.")
+        for name, value in (("lr", lr), ("actor_lr", actor_lr), ("critic_lr", critic_lr), ("alpha_lr", alpha_lr)):
+            if value is not None and not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}.")
+        if max_grad_norm is not None and not max_grad_norm > 0:
+            raise ValueError(f"max_grad_norm must be None or > 0, got {max_grad_norm!r}.")
+        self.loss = loss
+        self.max_grad_norm = max_grad_norm
+        self.actor_params = list(loss.actor_network_params.values(True, True))
+        self.critic_params = list(loss.qvalue_network_params.values(True, True))
+        groups = [
+            {"params": self.actor_params, "lr": actor_lr or lr, "weight_decay": weight_decay, "name": "actor"},
+            {"params": self.critic_params, "lr": critic_lr or lr, "weight_decay": weight_decay, "name": "critic"},
+            {"params": [loss.log_alpha], "lr": alpha_lr or lr, "weight_decay": 0.0, "name": "alpha"},
+        ]
+        value_params = getattr(loss, "value_network_params", None)
+        if value_params is not None:  # SAC v1's state-value network
+            groups.insert(2, {"params": list(value_params.values(True, True)), "lr": critic_lr or lr,
+                              "weight_decay": weight_decay, "name": "value"})
+        impl = {"fused": {"fused": True}, "foreach": {"foreach": True}, "for_loop": {"foreach": False}}[adam]
+        self.optimizer = torch.optim.Adam(groups, eps=adam_eps, **impl)
+        self.target_updater = SoftUpdate(loss, eps=target_update_polyak)
+        self.num_updates = 0
+        self._step = torch.compile(self._eager_step, mode=compile_mode, dynamic=True) if compile else self._eager_step
+
+    def _eager_step(self, batch: TensorDictBase) -> TensorDictBase:
+        out = self.loss(batch)
+        total = sum(out.get(key) for key in out.keys() if isinstance(key, str) and key.startswith("loss_"))
+        self.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        if self.max_grad_norm is not None:
+            torch.nn.utils.clip_grad_norm_(self.actor_params, self.max_grad_norm)
+            torch.nn.utils.clip_grad_norm_(self.critic_params, self.max_grad_norm)
+        self.optimizer.step()
+        self.target_updater.step()
+        return out.detach()
+
+    def __call__(self, batch: TensorDictBase) -> TensorDictBase:
+        """Do one update on ``batch``; returns the loss outputs, detached."""
+        out = self._step(batch)
+        self.num_updates += 1
+        return out
+
+    def state_dict(self) -> dict:
+        return {"optimizer": self.optimizer.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.optimizer.load_state_dict(state["optimizer"])
