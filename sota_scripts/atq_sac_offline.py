@@ -136,7 +136,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                "episodes": num_episodes, "length": out["length"]}
         if scheduler is not None and cfg.scheduler.feed == "eval":
             scheduler.observe(out["return"])
-        row["base_level"] = int(sampler.base_level) if est.kind != "sac" else None
+        row["base_level"] = int(sampler.effective_base_level) if est.kind != "sac" else None
         state.record_eval(row, path=run_dir / "evaluations.jsonl")
         log_metrics(logger, {"eval/return": row["return"], "eval/normalized_score": row["normalized_score"],
                              "eval/base_level": row["base_level"], "time/elapsed_s": state.elapsed()},

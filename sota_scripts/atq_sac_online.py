@@ -89,6 +89,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         seed=cfg.seed,
         deactivate_vmap=cfg.loss.deactivate_vmap,
         actor_critic_call=cfg.loss.actor_critic_call,
+        actor_critic_dtype=cfg.loss.actor_critic_dtype, actor_chunk_rows=cfg.loss.actor_chunk_rows,
         device=device,
     )
     target_updater = SoftUpdate(loss, eps=cfg.optim.target_update_polyak)
@@ -259,7 +260,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                     "time/elapsed_s": state.elapsed(),
                 })
                 if est.kind != "sac":
-                    metrics["train/base_level"] = 0 if est.kind == "stochastic_qmc" else sampler.base_level
+                    metrics["train/base_level"] = sampler.effective_base_level  # 0 for stochastic_qmc
                 log_metrics(logger, metrics, frames)
                 state.last_log = frames
                 t_interval, frames_interval, updates_interval = time.perf_counter(), 0, 0
@@ -268,7 +269,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                     print(f"frames={frames} return={latest_return} b={shown_b} "
                           f"points/update={metrics.get('train/num_points')} updates/s={metrics['train/updates_per_s']:.1f}",
                           flush=True)
-            bar.update(n_frames, {"return": latest_return, "b": None if est.kind == "sac" else sampler.base_level,
+            bar.update(n_frames, {"return": latest_return, "b": None if est.kind == "sac" else sampler.effective_base_level,
                                   "points": sampler.last_num_evaluated})
 
             # --- evaluation and checkpoints

@@ -28,13 +28,6 @@ from dataclasses import dataclass, field
 
 import torch
 
-try:
-    import torchrl_atq  # noqa: F401
-except ImportError:  # run from a checkout without `pip install -e .`
-    import sys
-
-    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
 from torchrl_atq.estimators import expected_evaluated_points, expected_sample_size
 from torchrl_atq.loss import reparameterize_at
 from torchrl_atq.sampler import SobolNormalSampler

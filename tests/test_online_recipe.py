@@ -78,8 +78,8 @@ def run_inprocess(script, run_dir, overrides):
 
 
 def _subprocess_env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    """The scripts import the installed package (``pip install -e .``): no PYTHONPATH, no sys.path shim."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env["HYDRA_FULL_ERROR"] = "1"
     return env
 
