@@ -15,6 +15,7 @@ fast: a few seconds on a loaded 2-core machine.
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import warnings
 
@@ -27,6 +28,7 @@ from tensordict.nn import (
     ProbabilisticTensorDictSequential,
     TensorDictModule,
     TensorDictSequential,
+    set_composite_lp_aggregate,
 )
 from torch import nn
 from torchrl.data import Bounded, Composite
@@ -176,6 +178,8 @@ CASES = {
     "priority_weights_none": {"priority_weight": True, "reduction": "none", "scalar_output_mode": "non_tensor"},
     "composite": {"composite": True},
     "composite_v1_ensemble3": {"composite": True, "version": 1, "num_qvalue_nets": 3},
+    # TorchRL's composite log-prob setting: SACLoss aggregates (sums) the leaves either way
+    "composite_lp_aggregate": {"composite": True, "lp_aggregate": True},
     "set_keys": {"custom_keys": True},
     "set_keys_v1_composite": {"custom_keys": True, "version": 1, "composite": True},
     "no_vmap": {"deactivate_vmap": True},
@@ -185,6 +189,17 @@ CASES = {
                       "delay_actor": True},
     "alpha_bounds": {"min_alpha": 0.1, "max_alpha": 2.0, "alpha_init": 3.0},
 }
+
+
+def _in_lp_mode(test):
+    """Run ``test(name, ...)`` under the case's ``set_composite_lp_aggregate`` mode, if it has one."""
+    @functools.wraps(test)
+    def wrapper(name, *args, **kwargs):
+        mode = CASES[name].get("lp_aggregate")
+        with set_composite_lp_aggregate(mode) if mode is not None else contextlib.nullcontext():
+            return test(name, *args, **kwargs)
+
+    return wrapper
 
 
 def _all_grads(loss) -> dict:
@@ -222,6 +237,7 @@ def test_sacloss_tuple_call_limits_are_sacloss_own():
 
 
 @pytest.mark.parametrize("name", list(CASES))
+@_in_lp_mode
 def test_sac_estimator_is_identical_to_sacloss(name):
     case = CASES[name]
     sac, td = _build(case, SACLoss)
@@ -260,6 +276,7 @@ def test_sac_estimator_is_identical_to_sacloss(name):
 
 
 @pytest.mark.parametrize("name", list(CASES))
+@_in_lp_mode
 def test_default_estimator_has_sacloss_layout(name):
     case = CASES[name]
     sac, td = _build(case, SACLoss)
