@@ -140,11 +140,7 @@ def as_vector(name: str, key: str, array: np.ndarray, n: int) -> np.ndarray:
         array = array[:, 0]
     if array.ndim != 1:
         raise DatasetError(f"{name}: field {key!r} must have shape (N,) or (N, 1), got {array.shape}.")
-    if array.shape[0] != n:
-        raise DatasetError(
-            f"{name}: field {key!r} has {array.shape[0]} rows but 'observations' has {n} (length mismatch)."
-        )
-    return array
+    return _check_rows(name, key, array, n)
 
 
 def as_matrix(name: str, key: str, array: np.ndarray, n: int) -> np.ndarray:
@@ -153,6 +149,10 @@ def as_matrix(name: str, key: str, array: np.ndarray, n: int) -> np.ndarray:
         array = array[:, None]
     if array.ndim != 2:
         raise DatasetError(f"{name}: field {key!r} must have shape (N, dim), got {array.shape}.")
+    return _check_rows(name, key, array, n)
+
+
+def _check_rows(name: str, key: str, array: np.ndarray, n: int) -> np.ndarray:
     if array.shape[0] != n:
         raise DatasetError(
             f"{name}: field {key!r} has {array.shape[0]} rows but 'observations' has {n} (length mismatch)."
