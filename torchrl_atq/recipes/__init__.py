@@ -11,6 +11,14 @@ One job per module:
 * :mod:`~torchrl_atq.recipes.logging`: TorchRL loggers, metric averages and the progress bar.
 * :mod:`~torchrl_atq.recipes.run_state`: a run's counters, clock and evaluations (checkpointed),
   seeding, the run directory and the exit status, shared by the online and offline scripts.
+* :mod:`~torchrl_atq.recipes.restore`: the loss or the actor of a recipe checkpoint, rebuilt from
+  its recorded settings (behaviour policies, trained critics for the benchmarks).
+* Offline data: :mod:`~torchrl_atq.recipes.transitions` (the transition layout and its checks),
+  :mod:`~torchrl_atq.recipes.readers` (D4RL-format HDF5, Minari, D4RL through TorchRL),
+  :mod:`~torchrl_atq.recipes.scores` (D4RL reference returns, normalized scores),
+  :mod:`~torchrl_atq.recipes.replay` (episode fractions, the replay buffer),
+  :mod:`~torchrl_atq.recipes.writers` (HDF5 and Minari writers for ``make_dataset.py``) and
+  :mod:`~torchrl_atq.recipes.offline` (the offline config: checks, the dataset it names).
 
 The core modules (``torchrl_atq.qmc`` ... ``torchrl_atq.loss``) never import from here.
 """
