@@ -3,7 +3,6 @@ policies and replay buffers of a real online-recipe run (tests/online_run.py), a
 from __future__ import annotations
 
 import importlib.util
-import json
 from pathlib import Path
 
 import h5py
@@ -15,7 +14,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_atq.recipes.checkpoint import CheckpointError
 from torchrl_atq.recipes.readers import load_minari, read_d4rl_hdf5
-from torchrl_atq.recipes.restore import load_actor
+from torchrl_atq.recipes.restore import load_actor, read_recipe_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -57,12 +56,12 @@ def test_medium_rolls_out_the_online_recipes_policy(online_sac_run, tmp_path):
     make_dataset.main(["medium", "--policy", str(online_sac_run), "--steps", "300", "--out", str(out),
                        "--num-envs", "4", "--ref-min-score", "0", "--ref-max-score", "1000",
                        "--minari-id", "local/ip/medium-v0", "--minari-root", str(tmp_path / "minari")])
-    summary = json.loads((online_sac_run / "summary.json").read_text())
+    counters = read_recipe_checkpoint(online_sac_run).counters
     ds = read_d4rl_hdf5(out, terminate_on_end=True)
     meta = ds.metadata
     assert meta["kind"] == "medium" and meta["env_id"] == "InvertedPendulum-v5" and meta["action_mode"] == "sampled"
     assert meta["policy_frames"] == 300 and meta["policy"].endswith("step_000000000300")
-    assert meta["policy_best_eval_return"] == summary["best_eval"]
+    assert meta["policy_best_eval_return"] == counters["best_eval"] is not None
     assert meta["ref_max_score"] == 1000.0 and len(ds) == 300 - 1  # d4rl drops the last row
     # InvertedPendulum terminates: the same episodes, rewards and terminations through Minari
     mds = load_minari("local/ip/medium-v0", root=str(tmp_path / "minari"))
@@ -102,14 +101,14 @@ def test_medium_replay_from_the_online_run(online_sac_run, tmp_path):
     """--buffer <run dir>: the latest checkpoint's replay_buffer/, its env from the checkpoint."""
     out = tmp_path / "ip-medium-replay.hdf5"
     make_dataset.main(["medium-replay", "--buffer", str(online_sac_run), "--out", str(out)])
-    summary = json.loads((online_sac_run / "summary.json").read_text())
+    counters = read_recipe_checkpoint(online_sac_run).counters
     rows = _rows(out)
     meta = read_d4rl_hdf5(out).metadata
     assert meta["env_id"] == "InvertedPendulum-v5" and meta["kind"] == "medium-replay"
     assert meta["policy_frames"] == 300 and meta["buffer"].endswith("step_000000000300/replay_buffer")
-    assert len(rows["rewards"]) == summary["replay_buffer_len"] == 300
+    assert len(rows["rewards"]) == counters["frames"] == 300  # the buffer holds every frame
     # every episode the run finished ends in a terminal or a time-limit row; the last row is the cut
-    assert int(rows["terminals"].sum() + rows["timeouts"][:-1].sum()) == summary["episodes"]
+    assert int(rows["terminals"].sum() + rows["timeouts"][:-1].sum()) == counters["episodes"] > 0
     assert rows["timeouts"][-1] != rows["terminals"][-1]
     again = tmp_path / "again.hdf5"
     make_dataset.main(["medium-replay", "--buffer", str(online_sac_run / "checkpoints" / "step_000000000300" /
