@@ -51,9 +51,10 @@ loss:
   # call per critic on the CPU or for <= 4 critics, vmap otherwise), vmap or loop. Same values.
   actor_critic_call: auto
   deactivate_vmap: false         # SACLoss's switch: loop instead of vmap everywhere in the loss
-  # precision of the critic evaluations on the actor term's [points, batch] rows: null (the critics'
+  # precision of the critic evaluations on the actor term's [points, batch] rows: auto (bfloat16 where the
+  # device runs it natively: AMX/AVX512-BF16 CPUs, bf16 GPUs; else null), null (the critics'
   # dtype, exact), bfloat16 (autocast; AMX/AVX512-BF16 CPUs and GPUs) or float16. See docs/RESULTS.md.
-  actor_critic_dtype: null
+  actor_critic_dtype: auto
   # rows per chunk of that evaluation: auto (4096 on the CPU, one chunk elsewhere), null (one chunk) or an int
   actor_chunk_rows: auto
 

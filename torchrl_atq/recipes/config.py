@@ -212,7 +212,7 @@ def check_run_config(cfg, c: Checker) -> None:
     c.integer("env.max_level", cfg.env.max_level, 1, MAX_LEVEL_LIMIT)
     c.choice("loss.actor_critic_call", cfg.loss.actor_critic_call, ACTOR_CRITIC_CALLS)
     c.choice("loss.deactivate_vmap", cfg.loss.deactivate_vmap, (True, False))
-    c.choice("loss.actor_critic_dtype", cfg.loss.actor_critic_dtype, (None, *ACTOR_CRITIC_DTYPES))
+    c.choice("loss.actor_critic_dtype", cfg.loss.actor_critic_dtype, ("auto", None, *ACTOR_CRITIC_DTYPES))
     if cfg.loss.actor_chunk_rows not in ("auto", None):
         c.integer("loss.actor_chunk_rows", cfg.loss.actor_chunk_rows, 1)
     check_logger_backend(c, cfg.logger.backend)

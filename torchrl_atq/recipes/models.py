@@ -24,7 +24,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl_atq.loss import ATQSACLoss
 from torchrl_atq.sampler import SobolNormalSampler
 
-__all__ = ["ACTIVATIONS", "make_sac_models", "make_atq_loss"]
+__all__ = ["ACTIVATIONS", "has_native_bf16", "make_sac_models", "make_atq_loss", "resolve_actor_critic_dtype"]
 
 ACTIVATIONS = {
     "relu": nn.ReLU,
@@ -92,6 +92,38 @@ def make_sac_models(
     return actor, qvalue
 
 
+def has_native_bf16(device: torch.device | str) -> bool:
+    """Whether ``device`` runs bf16 matmuls natively: a CUDA GPU with bf16 support, or a CPU with
+    AMX-BF16 or AVX512-BF16 (read from ``/proc/cpuinfo``; False where it cannot be read). Elsewhere
+    bf16 autocast is emulated and slower than float32."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    if device.type != "cpu":
+        return False
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line for line in f if line.startswith("flags")), "").split()
+    except OSError:
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def resolve_actor_critic_dtype(value: str | None, device: torch.device | str) -> str | None:
+    """The recipes' ``loss.actor_critic_dtype``: ``"auto"`` is ``"bfloat16"`` where the device runs it
+    natively (:func:`has_native_bf16`) and ``None`` (exact) elsewhere; other values pass through.
+
+    Examples:
+        >>> resolve_actor_critic_dtype("float16", "cpu"), resolve_actor_critic_dtype(None, "cpu")
+        ('float16', None)
+        >>> resolve_actor_critic_dtype("auto", "cpu") in ("bfloat16", None)
+        True
+    """
+    if value == "auto":
+        return "bfloat16" if has_native_bf16(device) else None
+    return value
+
+
 def make_atq_loss(
     actor,
     qvalue,
@@ -118,7 +150,8 @@ def make_atq_loss(
     (minus the action dimension). ``deactivate_vmap`` and ``actor_critic_call`` choose how the
     critics are called (see :class:`~torchrl_atq.loss.ATQSACLoss`); they do not change the values.
     ``actor_critic_dtype`` and ``actor_chunk_rows``: precision and chunking of the actor term's critic
-    evaluations (see :class:`~torchrl_atq.loss.ATQSACLoss`).
+    evaluations (see :class:`~torchrl_atq.loss.ATQSACLoss`); ``actor_critic_dtype="auto"`` is
+    :func:`resolve_actor_critic_dtype` on ``device``.
     """
     generator = None
     if seed is not None:
@@ -142,7 +175,7 @@ def make_atq_loss(
         alpha_init=alpha_init,
         deactivate_vmap=deactivate_vmap,
         actor_critic_call=actor_critic_call,
-        actor_critic_dtype=actor_critic_dtype,
+        actor_critic_dtype=resolve_actor_critic_dtype(actor_critic_dtype, device),
         actor_chunk_rows=actor_chunk_rows,
     )
     loss.make_value_estimator(gamma=gamma)
