@@ -470,6 +470,21 @@ def test_minari_round_trip_rewards_and_terminations_equal_source(tmp_path, monke
         load_minari("test/cheetah/tiny-v0", root=str(tmp_path / "store"), expected_obs_dim=11)
 
 
+def test_minari_damaged_file_is_a_dataset_error(tmp_path):
+    pytest.importorskip("minari")
+    import gymnasium as gym
+
+    root = tmp_path / "store"
+    write_minari("test/cheetah/damaged-v0", _minari_episodes(obs_dim=3, act_dim=2), root=root,
+                 observation_space=gym.spaces.Box(-np.inf, np.inf, (3,)), action_space=gym.spaces.Box(-1, 1, (2,)))
+    assert len(load_minari("test/cheetah/damaged-v0", root=str(root))) == 40
+    _corrupt(root / "test/cheetah/damaged-v0/data/main_data.hdf5", 200, 800)
+    for _ in range(2):
+        with pytest.raises(DatasetError, match=r"damaged-v0/data: Minari cannot read this dataset: could not read "
+                                               r"its episodes \(KeyError: .*\)\. Make the dataset again"):
+            load_minari("test/cheetah/damaged-v0", root=str(root))
+
+
 def test_minari_missing_dataset(tmp_path, monkeypatch):
     pytest.importorskip("minari")
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
