@@ -150,30 +150,47 @@ def sacloss_step(actor, qvalue, critics, batch):
     return step
 
 
-def atq_loss(actor, qvalue, critics, n, dtype=None, chunk_rows="auto", estimator="qmc"):
+def atq_loss(actor, qvalue, critics, n, dtype=None, chunk_rows="auto", estimator="qmc", critic_call="auto",
+             deactivate_vmap=False):
     b = int(math.log2(n))
     sampler = SobolNormalSampler(estimator=estimator, max_level=max(b + 1, 1), base_level=b)
+    dtype = None if dtype in ("float32", "tf32") else dtype
     loss = ATQSACLoss(actor, qvalue, sampler=sampler, num_qvalue_nets=critics, actor_critic_dtype=dtype,
-                      actor_chunk_rows=chunk_rows)
+                      actor_chunk_rows=chunk_rows, actor_critic_call=critic_call, deactivate_vmap=deactivate_vmap)
     loss.make_value_estimator(gamma=0.99)
     return loss
 
 
-def recipe_step(loss, batch, **kwargs):
+def recipe_step(loss, batch, tf32=False, **kwargs):
     update = SACUpdate(loss, **kwargs)
-    return lambda: update(batch)
+    if not tf32:
+        return lambda: update(batch)
+
+    def step():  # TF32 matmuls (CUDA) for this configuration only
+        torch.backends.cuda.matmul.allow_tf32 = True
+        try:
+            update(batch)
+        finally:
+            torch.backends.cuda.matmul.allow_tf32 = False
+    return step
 
 
 def time_rounds(configs: dict, rounds: int, warmup: int) -> dict:
     """Median and min ms of each config over interleaved rounds (one call of each per round)."""
+    def sync():
+        if torch.cuda.is_initialized():
+            torch.cuda.synchronize()
+
     for fn in configs.values():
         for _ in range(warmup):
             fn()
     times = {name: [] for name in configs}
     for _ in range(rounds):
         for name, fn in configs.items():
+            sync()
             t0 = time.perf_counter()
             fn()
+            sync()
             times[name].append(time.perf_counter() - t0)
     return {name: (statistics.median(t) * 1e3, min(t) * 1e3, t) for name, t in times.items()}
 
@@ -199,6 +216,16 @@ def write_csv(path, rows):
     print(f"wrote {path}")
 
 
+def write_markdown(path, rows, title):
+    if not rows:
+        return
+    keys = list(rows[0])
+    lines = [f"### {title}", "", "| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    lines += ["| " + " | ".join(str(r[k]) for k in keys) + " |" for r in rows]
+    Path(path).write_text("\n".join(lines) + "\n")
+    print(f"wrote {path}")
+
+
 def print_table(rows):
     keys = list(rows[0])
     print(" | ".join(f"{k:>12}" for k in keys))
@@ -218,11 +245,16 @@ def main_cost(args, device, out):
             "plain_pytorch_sac": lambda: plain.step(batch),
             "torchrl_sacloss": sacloss_step(actor, qvalue, critics, batch),
             "recipe_sac": recipe_step(atq_loss(actor, qvalue, critics, 1, estimator="sac"), batch),
+            # SACLoss with deactivate_vmap=True: its critic loss calls the critics one by one
+            "recipe_sac_novmap": recipe_step(atq_loss(actor, qvalue, critics, 1, estimator="sac", deactivate_vmap=True),
+                                             batch),
         }
         for n in args.points:
             for dtype in args.dtypes:
-                dt = None if dtype == "float32" else dtype
-                configs[f"atq_n{n}_{dtype}"] = recipe_step(atq_loss(actor, qvalue, critics, n, dt), batch)
+                for call in args.critic_calls:
+                    name = f"atq_n{n}_{dtype}" + (f"_{call}" if len(args.critic_calls) > 1 else "")
+                    loss = atq_loss(actor, qvalue, critics, n, dtype, critic_call=call)
+                    configs[name] = recipe_step(loss, batch, tf32=dtype == "tf32")
         rounds = args.rounds if critics <= 2 else max(3, args.rounds // 2)
         res = time_rounds(configs, rounds, args.warmup)
         sac_rounds = res["torchrl_sacloss"][2]
@@ -242,13 +274,15 @@ def main_cost(args, device, out):
     print_table(ceil)
     write_csv(out / "update_cost.csv", rows)
     write_csv(out / "matmul_ceiling.csv", ceil)
+    write_markdown(out / "update_cost.md", rows, f"Update cost ({device}, batch {args.batch}, 256x256)")
+    write_markdown(out / "matmul_ceiling.md", ceil, f"Matmul ceiling ({device})")
     print("\nGoals (one thread, ratios to TorchRL SACLoss in the same rounds):")
     goals = {16: 1.3, 64: 2.5, 256: 8.0, 1024: 30.0}
     for r in rows:
         if r["critics"] == 2 and r["update"].startswith("atq_n") and r["n"] in goals:
             print(f"  {r['update']}: {r['x_sacloss']:.2f}x SACLoss (goal <= {goals[r['n']]})")
-        if r["update"] == "recipe_sac":
-            print(f"  recipe sac update ({r['critics']} critics): {r['x_plain']:.2f}x plain PyTorch SAC (goal <= 1.0)")
+        if r["update"].startswith("recipe_sac"):
+            print(f"  {r['update']} ({r['critics']} critics): {r['x_plain']:.2f}x plain PyTorch SAC (goal <= 1.0)")
 
 
 def main_chunk_sweep(args, device, out):
@@ -258,7 +292,7 @@ def main_chunk_sweep(args, device, out):
     rows = []
     for n in args.points:
         for dtype in args.dtypes:
-            dt = None if dtype == "float32" else dtype
+            dt = dtype
             configs = {}
             for c in args.chunk_sweep:
                 loss = atq_loss(actor, qvalue, args.critics[0], n, dt, chunk_rows=c or None)
@@ -276,7 +310,7 @@ def memory_probe(n, dtype, chunk_rows, critics, batch_size):
     torch.manual_seed(0)
     batch = make_batch(batch_size, torch.device("cpu"))
     actor, qvalue = make_modules("cpu")
-    dt = None if dtype == "float32" else dtype
+    dt = dtype
     small = recipe_step(atq_loss(actor, qvalue, critics, 1, dt, chunk_rows), batch)
     big = recipe_step(atq_loss(actor, qvalue, critics, n, dt, chunk_rows), batch)
     for _ in range(3):
@@ -306,28 +340,38 @@ def main_compile(args, device, out):
     actor, qvalue = make_modules(device)
     rows = []
     cases = [("sac", 1, None)] + [("qmc", n, dt) for n in args.points for dt in args.dtypes]
-    for estimator, n, dtype in cases:
-        dt = None if dtype in (None, "float32") else dtype
-        eager = SACUpdate(atq_loss(actor, qvalue, args.critics[0], n, dt, estimator=estimator))
-        compiled = SACUpdate(atq_loss(actor, qvalue, args.critics[0], n, dt, estimator=estimator), compile=True)
+    # on CUDA also CUDA graphs (inductor's reduce-overhead mode): fixed n, so the shapes are static
+    modes = ["default"] + (["reduce-overhead"] if device.type == "cuda" else [])
+    for (estimator, n, dtype), mode in [(c, m) for c in cases for m in modes]:
+        eager = SACUpdate(atq_loss(actor, qvalue, args.critics[0], n, dtype, estimator=estimator))
+        compiled = SACUpdate(atq_loss(actor, qvalue, args.critics[0], n, dtype, estimator=estimator), compile=True,
+                             compile_mode=mode)
         t0 = time.perf_counter()
         compiled(batch)
+        if device.type == "cuda":
+            torch.cuda.synchronize()
         compile_s = time.perf_counter() - t0
         res = time_rounds({"eager": lambda: eager(batch), "compiled": lambda: compiled(batch)}, args.rounds, 2)
         saved = res["eager"][0] - res["compiled"][0]
-        rows.append({"estimator": estimator, "n": n, "dtype": dtype or "float32", "compile_s": round(compile_s, 1),
+        rows.append({"estimator": estimator, "n": n, "dtype": dtype or "float32", "mode": mode,
+                     "compile_s": round(compile_s, 1),
                      "eager_ms": round(res["eager"][0], 2), "compiled_ms": round(res["compiled"][0], 2),
                      "speedup": round(res["eager"][0] / res["compiled"][0], 3),
                      "updates_to_pay_back": round(compile_s * 1e3 / saved) if saved > 0 else "never"})
         print(rows[-1], flush=True)
     write_csv(out / "compile.csv", rows)
+    write_markdown(out / "compile.md", rows, f"torch.compile of the update ({device})")
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--points", type=int, nargs="+", default=[1, 16, 64, 256, 1024])
     parser.add_argument("--critics", type=int, nargs="+", default=[2, 10])
-    parser.add_argument("--dtypes", nargs="+", default=["float32", "bfloat16"], choices=["float32", "bfloat16", "float16"])
+    parser.add_argument("--dtypes", nargs="+", default=["float32", "bfloat16"],
+                        choices=["float32", "bfloat16", "float16", "tf32"],
+                        help="actor-term critic precision; tf32 = float32 with TF32 matmuls (CUDA)")
+    parser.add_argument("--critic-calls", nargs="+", default=["auto"], choices=["auto", "loop", "vmap"],
+                        help="ATQSACLoss actor_critic_call (vmap vs one call per critic)")
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--rounds", type=int, default=7)
     parser.add_argument("--warmup", type=int, default=2)
