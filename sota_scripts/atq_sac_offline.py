@@ -23,10 +23,8 @@ import time
 from pathlib import Path
 
 import hydra
-import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
-from torchrl.objectives import SoftUpdate
 
 from torchrl_atq import BaseLevelScheduler
 from torchrl_atq.recipes.checkpoint import Checkpointer, GracefulInterrupt
@@ -39,6 +37,7 @@ from torchrl_atq.recipes.offline import check_offline_config, dataset_from_confi
 from torchrl_atq.recipes.replay import make_replay_buffer
 from torchrl_atq.recipes.scores import normalized_score, reference_scores
 from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED, RunState, prepare_process, resolve_run_dir
+from torchrl_atq.recipes.update import SACUpdate
 
 
 @hydra.main(config_path="../conf", config_name="offline", version_base="1.3")
@@ -67,7 +66,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         ref_min_score=cfg.dataset.ref_min_score, ref_max_score=cfg.dataset.ref_max_score)
     replay_buffer = make_replay_buffer(dataset, cfg.optim.batch_size, device=device)
 
-    # ------------------------------------------------------------------ SAC-N: actor, N critics, loss, optimizers
+    # ------------------------------------------------------------------ SAC-N: actor, N critics, loss, update step
     actor, qvalue = make_sac_models(specs["obs_dim"], specs["action_spec"], num_cells=cfg.network.num_cells,
                                     depth=cfg.network.depth, activation=cfg.network.activation,
                                     scale_lb=cfg.network.scale_lb, device=device)
@@ -83,12 +82,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     scheduler = BaseLevelScheduler(loss, beta=est.beta, return_reference=est.return_reference) if adaptive else None
     if scheduler is not None and cfg.scheduler.feed == "dataset":
         scheduler.observe(float(dataset.episode_returns().mean()))
-    target_updater = SoftUpdate(loss, eps=cfg.optim.target_update_polyak)
-    optimizers = {
-        "optim_actor": torch.optim.Adam(loss.actor_network_params.flatten_keys().values(), lr=cfg.optim.actor_lr),
-        "optim_critic": torch.optim.Adam(loss.qvalue_network_params.flatten_keys().values(), lr=cfg.optim.critic_lr),
-        "optim_alpha": torch.optim.Adam([loss.log_alpha], lr=cfg.optim.alpha_lr),
-    }
+    # one gradient step: loss, backward, clipping, Adam (actor / critic / alpha groups), soft target update
+    update = SACUpdate(loss, actor_lr=cfg.optim.actor_lr, critic_lr=cfg.optim.critic_lr, alpha_lr=cfg.optim.alpha_lr,
+                       max_grad_norm=cfg.optim.max_grad_norm, target_update_polyak=cfg.optim.target_update_polyak)
 
     # ------------------------------------------------------------------ checkpoint / resume
     # a resumed run must share every setting except those of RESUMABLE_CHANGES, optim.num_updates
@@ -98,7 +94,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         metadata.pop(key, None)
     metadata.update({"dataset.transitions": len(dataset), "dataset.fingerprint": dataset_fingerprint(dataset)})
     checkpointer = Checkpointer(run_dir / "checkpoints", keep=cfg.checkpoint.keep, metadata=metadata)
-    state_objects = {"loss": loss, **optimizers}
+    state_objects = {"loss": loss, "update": update}
     if scheduler is not None:
         state_objects["scheduler"] = scheduler
     state = RunState(unit="updates")  # updates, clock, evaluations
@@ -146,20 +142,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     interrupted = None
     with GracefulInterrupt() as stop:
         while state.updates < total:
-            # --- one gradient step
-            batch = replay_buffer.sample()
-            out = loss(batch)
-            total_loss = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
-            for opt in optimizers.values():
-                opt.zero_grad(set_to_none=True)
-            total_loss.backward()
-            if cfg.optim.max_grad_norm is not None:
-                for opt in optimizers.values():
-                    torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]],
-                                                   cfg.optim.max_grad_norm)
-            for opt in optimizers.values():
-                opt.step()
-            target_updater.step()
+            out = update(replay_buffer.sample())
             state.updates += 1
             updates_interval += 1
             averages.add_td(out, ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy", "num_points",

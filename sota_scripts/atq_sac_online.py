@@ -13,7 +13,7 @@ evaluate, log, checkpoint). Plumbing lives in torchrl_atq/recipes/.
 A SIGTERM or a first Ctrl-C stops the run at the next gradient-update boundary and checkpoints it
 (exit status 75; the updates still owed for the current batch are carried over); a second Ctrl-C
 aborts at once. ``resume=<run dir>`` continues to exactly ``collector.total_frames`` with the same
-replay buffer, optimizers, scheduler, sampler stream, counters and RNG states. The episode that
+replay buffer, optimizer, scheduler, sampler stream, counters and RNG states. The episode that
 was running when the run stopped is cut (the env is reset on resume).
 """
 from __future__ import annotations
@@ -24,13 +24,11 @@ import time
 from pathlib import Path
 
 import hydra
-import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvCreator
-from torchrl.objectives import SoftUpdate
 
 from torchrl_atq import BaseLevelScheduler
 from torchrl_atq.recipes.checkpoint import Checkpointer, GracefulInterrupt
@@ -40,6 +38,7 @@ from torchrl_atq.recipes.evaluation import evaluate
 from torchrl_atq.recipes.logging import MetricAverager, ProgressBar, close_logger, log_metrics, make_logger
 from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
 from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED, RunState, prepare_process, resolve_run_dir
+from torchrl_atq.recipes.update import SACUpdate
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="online")
@@ -72,7 +71,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         device=device,
     )
 
-    # ------------------------------------------------------------------ loss, scheduler, optimizers
+    # ------------------------------------------------------------------ loss, scheduler, update step
     est = cfg.estimator
     adaptive = est.base_level == ADAPTIVE
     loss = make_atq_loss(
@@ -92,19 +91,24 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         actor_critic_dtype=cfg.loss.actor_critic_dtype, actor_chunk_rows=cfg.loss.actor_chunk_rows,
         device=device,
     )
-    target_updater = SoftUpdate(loss, eps=cfg.optim.target_update_polyak)
     scheduler = BaseLevelScheduler(loss, beta=est.beta, return_reference=est.return_reference) if adaptive else None
+    # one gradient step: loss, backward, clipping, Adam (actor / critic / alpha groups), soft target update
+    update = SACUpdate(
+        loss,
+        lr=cfg.optim.lr,
+        alpha_lr=cfg.optim.alpha_lr,  # null: optim.lr
+        weight_decay=cfg.optim.weight_decay,
+        adam_eps=cfg.optim.adam_eps,
+        max_grad_norm=cfg.optim.max_grad_norm,
+        target_update_polyak=cfg.optim.target_update_polyak,
+        compile=cfg.compile.compile,
+        compile_mode=cfg.compile.compile_mode,
+    )
+    update_step = update
+    if cfg.compile.cudagraphs:
+        from tensordict.nn import CudaGraphModule
 
-    def adam(params):
-        return torch.optim.Adam(params, lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay, eps=cfg.optim.adam_eps)
-
-    actor_params = list(loss.actor_network_params.flatten_keys().values())
-    critic_params = list(loss.qvalue_network_params.flatten_keys().values())
-    optimizers = {
-        "optim_actor": adam(actor_params),
-        "optim_critic": adam(critic_params),
-        "optim_alpha": torch.optim.Adam([loss.log_alpha], lr=cfg.optim.alpha_lr or cfg.optim.lr),
-    }
+        update_step = CudaGraphModule(update, in_keys=[], out_keys=[], warmup=5)
 
     # ------------------------------------------------------------------ replay buffer
     if cfg.replay_buffer.storage == "memmap":
@@ -117,7 +121,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     checkpointer = Checkpointer(
         run_dir / "checkpoints", metadata=resume_metadata(cfg, specs, recipe="online"), keep=cfg.checkpoint.keep
     )
-    state_objects = {"loss": loss, **optimizers}
+    state_objects = {"loss": loss, "update": update}
     if scheduler is not None:
         state_objects["scheduler"] = scheduler
     state = RunState(unit="frames")  # frames, updates, episodes, clock, evaluations
@@ -165,27 +169,6 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     else:
         collector = Collector(env_maker(env_seed)(), actor, **collector_kwargs)
     eval_env = make_env(cfg.env.name, seed=cfg.seed + 10_000 + frames_done, max_episode_steps=cfg.collector.max_episode_steps)
-
-    # ------------------------------------------------------------------ one gradient step
-    def update(sampled):
-        loss_td = loss(sampled)
-        total = loss_td["loss_actor"] + loss_td["loss_qvalue"] + loss_td["loss_alpha"]
-        total.backward()
-        if cfg.optim.max_grad_norm is not None:
-            for params in (actor_params, critic_params):
-                torch.nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
-        for opt in optimizers.values():
-            opt.step()
-            opt.zero_grad(set_to_none=True)
-        target_updater.step()
-        return loss_td.detach()
-
-    if cfg.compile.compile:
-        update = torch.compile(update, mode=cfg.compile.compile_mode, dynamic=True)
-    if cfg.compile.cudagraphs:
-        from tensordict.nn import CudaGraphModule
-
-        update = CudaGraphModule(update, in_keys=[], out_keys=[], warmup=5)
 
     # ------------------------------------------------------------------ training loop
     sampler = loss.sampler
@@ -237,7 +220,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                         state.update_credit += n_updates - i
                         n_updates = i
                         break
-                    loss_td = update(replay_buffer.sample().to(device))
+                    loss_td = update_step(replay_buffer.sample().to(device))
                     averages.add_td(loss_td, ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy",
                                               "num_points", "xi"), prefix="train/")
                     averages.add("train/points_drawn", sampler.last_num_points)

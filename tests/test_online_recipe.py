@@ -252,6 +252,7 @@ def test_resume_restores_state_exactly(script, tmp_path):
     from torchrl_atq.recipes.config import resume_metadata
     from torchrl_atq.recipes.envs import env_specs, make_env
     from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
+    from torchrl_atq.recipes.update import SACUpdate
 
     overrides = TINY + ["env=inverted_pendulum", "estimator=atq", "collector.total_frames=200", "checkpoint.keep=5",
                         "eval.interval_frames=0"]
@@ -267,13 +268,10 @@ def test_resume_restores_state_exactly(script, tmp_path):
     env.close()
     actor, qvalue = make_sac_models(specs["obs_dim"], specs["action_spec"], num_cells=16)
     loss = make_atq_loss(actor, qvalue, estimator="atq", max_level=4, seed=123)  # other seed: other stream
-    opt = torch.optim.Adam(list(loss.actor_network_params.flatten_keys().values()), lr=3e-4)
-    opt_c = torch.optim.Adam(list(loss.qvalue_network_params.flatten_keys().values()), lr=3e-4)
-    opt_a = torch.optim.Adam([loss.log_alpha], lr=3e-4)
+    update = SACUpdate(loss, lr=3e-4)
     sched = BaseLevelScheduler(loss, beta=cfg.estimator.beta)
     ckpt = Checkpointer(tmp_path / "x", metadata=resume_metadata(cfg, specs))
-    counters = ckpt.load(ckpts[0], {"loss": loss, "optim_actor": opt, "optim_critic": opt_c, "optim_alpha": opt_a,
-                                    "scheduler": sched})
+    counters = ckpt.load(ckpts[0], {"loss": loss, "update": update, "scheduler": sched})
     assert counters == saved["counters"]
     for key, value in saved["loss"].items():
         mine = loss.state_dict()[key]
@@ -281,7 +279,8 @@ def test_resume_restores_state_exactly(script, tmp_path):
             assert torch.equal(mine, value), key
     assert torch.equal(loss.sampler.generator.get_state(), saved["loss"]["sampler._extra_state"]["generator_state"])
     assert loss.sampler.total_evaluated == saved["loss"]["sampler._extra_state"]["total_evaluated"] > 0
-    assert opt.state_dict()["state"][0]["step"] == expected_updates(100)
+    assert update.optimizer.state_dict()["state"][0]["step"] == expected_updates(100)
+    assert [g["name"] for g in update.optimizer.param_groups] == ["actor", "critic", "alpha"]
     assert sched.state_dict() == saved["scheduler"]
 
     # resume a copy of the run from its 100-frame checkpoint: same frames, updates, buffer size

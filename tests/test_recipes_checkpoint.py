@@ -166,21 +166,26 @@ def read_manifest_counters(path):
     return json.loads((path / "manifest.json").read_text())["counters"]
 
 
-def test_run_state_reads_old_online_counters_and_refuses_old_offline_ones(tmp_path):
+def test_run_state_refuses_checkpoints_of_older_recipes_with_the_reason(tmp_path):
+    """Before RunState and SACUpdate: three optimizers and unversioned counters (online), or a
+    'history' object and {'updates': N} (offline). Both are refused, naming what they hold."""
     net = torch.nn.Linear(1, 1)
+    opts = {name: torch.optim.Adam(net.parameters()) for name in ("optim_actor", "optim_critic", "optim_alpha")}
     old_online = {"frames": 200, "updates": 150, "update_credit": 0.0, "episodes": 3, "elapsed_s": 9.5,
                   "last_eval_frames": 200, "last_ckpt_frames": 200, "last_log_frames": 200,
                   "solved_at_frames": None, "solved_at_s": None, "best_eval": 7.0}
-    path = Checkpointer(tmp_path / "a").save(200, {"net": net}, counters=old_online)
-    state = RunState(unit="frames")
-    state.load(Checkpointer(tmp_path / "a"), path, {"net": net}, total=400, total_key="collector.total_frames")
-    assert (state.frames, state.updates, state.last_eval, state.best_eval, state.elapsed_s) == (200, 150, 200, 7.0, 9.5)
-    assert state.evaluations == []
-    path = Checkpointer(tmp_path / "b").save(10, {"net": net}, counters={"updates": 10})  # offline, before RunState
-    with pytest.raises(CheckpointError, match="cannot be resumed: its counters \\['updates'\\] come from a recipe "
-                                              "version before RunState"):
+    path = Checkpointer(tmp_path / "a").save(200, {"loss": net, **opts}, counters=old_online)
+    with pytest.raises(CheckpointError, match=r"cannot be resumed: it holds the states \['loss', 'optim_actor', "
+                                              r"'optim_alpha', 'optim_critic'\] and this run needs \['loss', "
+                                              r"'update'\]; it was written by an older version of the recipes"):
+        RunState(unit="frames").load(Checkpointer(tmp_path / "a"), path, {"loss": net, "update": opts["optim_actor"]},
+                                     total=400, total_key="collector.total_frames")
+    path = Checkpointer(tmp_path / "b").save(10, {"net": net}, counters={"updates": 10})
+    with pytest.raises(CheckpointError, match="older version of the recipes"):
         RunState(unit="updates").load(Checkpointer(tmp_path / "b"), path, {"net": net}, total=20,
                                       total_key="optim.num_updates")
+    with pytest.raises(ValueError, match=r"counters \['updates'\] have no run-state version"):
+        RunState(unit="updates").load_state_dict({"updates": 10})
 
 
 def test_discard_after_checkpoint_drops_what_a_killed_run_wrote_later(tmp_path):

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from torchrl_atq.recipes.checkpoint import Checkpointer, CheckpointError, find_checkpoint
+from torchrl_atq.recipes.checkpoint import Checkpointer, CheckpointError, find_checkpoint, read_manifest
 from torchrl_atq.recipes.config import resolve_device
 from torchrl_atq.recipes.logging import truncate_csv_logs
 
@@ -54,9 +54,9 @@ EXIT_INTERRUPTED = 75
 UNITS = ("frames", "updates")
 #: version of :meth:`RunState.state_dict`'s layout (bumped when a field changes meaning)
 STATE_VERSION = 1
-# the counters of the online recipe's checkpoints before RunState (same values, older names)
-_LEGACY_ONLINE = {"last_eval_frames": "last_eval", "last_ckpt_frames": "last_ckpt",
-                  "last_log_frames": "last_log", "solved_at_frames": "solved_at"}
+_OLDER_CODE = ("it was written by an older version of the recipes (before the shared RunState and SACUpdate "
+               "step), which this code cannot continue: start a new run, or resume it with the version of "
+               "the code that wrote it")
 
 
 def seed_everything(seed: int) -> None:
@@ -113,8 +113,8 @@ class RunState:
         evaluations: one dict per evaluation (also written to ``evaluations.jsonl``).
 
     A checkpoint stores :meth:`state_dict` as its counters (``state.pt`` and ``manifest.json``).
-    The online recipe's checkpoints from before this class are read (same counters, older names);
-    the offline recipe's are refused with the reason (their history was stored apart).
+    Checkpoints of the recipes from before this class (and the shared update step) are refused
+    with the reason: their optimizer states and counters are laid out differently.
 
     Examples:
         >>> s = RunState(unit="frames")
@@ -204,19 +204,11 @@ class RunState:
         return {"version": STATE_VERSION, **asdict(self)}
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restore :meth:`state_dict`'s output (or an online checkpoint's counters from before
-        RunState). Raises ``ValueError`` saying why a state cannot be used."""
+        """Restore :meth:`state_dict`'s output. Raises ``ValueError`` saying why a state cannot be used."""
         state = dict(state)
         names = {f.name for f in fields(self)}
         if "version" not in state:
-            if not {"frames", "last_eval_frames"} <= set(state):
-                raise ValueError(
-                    f"its counters {sorted(state)} come from a recipe version before RunState whose "
-                    "evaluation history was stored apart; this code cannot continue it. Start a new run "
-                    "(or resume it with the code of commit b70a65b)."
-                )
-            state = {_LEGACY_ONLINE.get(k, k): v for k, v in state.items()}
-            state.update(version=STATE_VERSION, unit="frames", evaluations=[])
+            raise ValueError(f"its counters {sorted(state)} have no run-state version: {_OLDER_CODE}.")
         if state["version"] != STATE_VERSION:
             raise ValueError(f"its run state has layout version {state['version']!r}; this code reads "
                              f"version {STATE_VERSION}.")
@@ -241,9 +233,17 @@ class RunState:
         """Restore ``objects``, ``buffers`` and this state from the checkpoint at ``path``.
 
         Raises :class:`~torchrl_atq.recipes.checkpoint.CheckpointError` if the checkpoint does not
-        fit (see :meth:`Checkpointer.load`), its run state cannot be read, or it is already at
-        ``total`` (the config value ``total_key``): nothing would be left to run.
+        fit (see :meth:`Checkpointer.load`), was written by an older version of the recipes, its
+        run state cannot be read, or it is already at ``total`` (the config value ``total_key``):
+        nothing would be left to run.
         """
+        manifest = read_manifest(path)
+        missing = sorted(set(objects) - set(manifest.get("objects", [])))
+        if missing or "version" not in manifest.get("counters", {}):
+            raise CheckpointError(
+                f"Checkpoint {manifest['path']!r} cannot be resumed: it holds the states {manifest.get('objects')} "
+                f"and this run needs {sorted(objects)}; {_OLDER_CODE}."
+            )
         counters = checkpointer.load(path, objects, buffers=buffers)
         try:
             self.load_state_dict(counters)
