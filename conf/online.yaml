@@ -51,10 +51,12 @@ loss:
   # call per critic on the CPU or for <= 4 critics, vmap otherwise), vmap or loop. Same values.
   actor_critic_call: auto
   deactivate_vmap: false         # SACLoss's switch: loop instead of vmap everywhere in the loss
-  # precision of the critic evaluations on the actor term's [points, batch] rows: auto (bfloat16 where the
-  # device runs it natively: AMX/AVX512-BF16 CPUs, bf16 GPUs; else null), null (the critics'
-  # dtype, exact), bfloat16 (autocast; AMX/AVX512-BF16 CPUs and GPUs) or float16. See docs/RESULTS.md.
-  actor_critic_dtype: auto
+  # precision of the critic evaluations on the actor term's [points, batch] rows: null (the critics'
+  # dtype, exact; the default), bfloat16 / float16 (autocast), or auto (bfloat16 where the device runs
+  # it natively, else null). Exact by default because on a trained Hopper critic bf16 added an
+  # actor-gradient error 0.6-8x the 16..1024-point QMC estimator's own (fp16: 0.19-1.3x);
+  # benchmarks/precision_accuracy.py, docs/RESULTS.md.
+  actor_critic_dtype: null
   # rows per chunk of that evaluation: auto (4096 on the CPU, one chunk elsewhere), null (one chunk) or an int
   actor_chunk_rows: auto
 
