@@ -1,0 +1,85 @@
+# @package _global_
+# Issue 11, CPU-scale evidence study on Hopper-v5: SAC vs ATQ (adaptive b) vs plain QMC with a fixed
+# number of points matched to ATQ's mean, 5 seeds each, 50k frames, identical networks / batch / learning
+# rates / frames / evaluation for every arm. 15 runs, two at a time (joblib, one torch thread each):
+#   python sota_scripts/atq_sac_online.py -m experiment=cpu_study_hopper
+#   python sota_scripts/study.py aggregate runs/cpu_study/Hopper-v5/<stamp> --out docs/results
+# A stopped sweep (SIGTERM / Ctrl-C / reboot): every run checkpoints each 10k frames; print the command
+# that continues each unfinished run (resume=<run dir>) and starts each job that never began, run two at
+# a time:
+#   python sota_scripts/study.py resume runs/cpu_study/Hopper-v5/<stamp> | xargs -P 2 -I{} sh -c '{}'
+#
+# Reduced from the paper (a CPU budget of ~4 CPU-hours for this task; docs/RESULTS.md, issue 11):
+# 64x64 networks (paper 256x256), batch 128 (256), 50k frames (1M), M=5 (10), alpha_lr 1e-3 (3e-4: too
+# slow for 45k updates, measured in the quickstart), 5k random frames. The same for every arm.
+#
+# M and beta. Eq. 11 here is b = min(M-1, floor((M-1) exp(-beta R) + 1/2)) (R_ref = 0: Hopper's returns
+# are >= 0). The paper's Hopper run (Table 2, M=10, beta=0.0003333) reaches R ~ 3300 in 1M frames, where
+# exp(-beta R) = 0.33: b goes from M-1 down to a third of it. Hopper at 50k frames reaches R ~ 200-1500,
+# so beta is rescaled by 3300/1500 ~ 2.2 to make the same descent inside that range: beta = 0.0007.
+# With M=5: b = 4 (32 points) for R < 191, 3 (20 points) up to 671, 2 (13 points) up to 1401, 1 (8.25)
+# up to 2970 (expected evaluated points of eq. 9, torchrl_atq.estimators.expected_evaluated_points(5, b)).
+# Table 2's beta unchanged would keep b = 4 up to R = 400 and reach b = 2 only at 1410.
+#
+# The QMC arm. Its points should equal ATQ's measured mean points per update rounded to a power of two
+# (log2 rounded to the nearest integer). Default 16 (study.qmc_base_level=4): the eq. 11 expectation over
+# returns 200-1000 is 13-20 points (b = 3 or 2), ~20 with the early b = 4 updates. After a pilot ATQ run
+# (or the sweep's ATQ arm: mean_points_per_update in study.py's CSV, or train_cum_points / train_updates),
+# set it to round(log2(mean points)) (must be < M):
+#   python sota_scripts/atq_sac_online.py -m experiment=cpu_study_hopper study.qmc_base_level=5
+# A single run outside the sweep: experiment=cpu_study_hopper estimator=qmc seed=0 (same b), or the
+# plain form estimator=qmc estimator.base_level=<log2 n> (not inside this sweep: it would fix ATQ's b too).
+defaults:
+  - override /env: hopper
+  - override /hydra/launcher: joblib_local
+
+study:
+  qmc_base_level: 4      # 2^4 = 16 points per actor update for the QMC arm
+  # estimator.base_level per arm (looked up by estimator.kind below)
+  base_level_of:
+    sac: 0               # unused by SAC
+    atq: adaptive        # eq. 11
+    qmc: ${study.qmc_base_level}
+
+env:
+  max_level: 5
+  beta: 0.0007
+estimator:
+  base_level: ${study.base_level_of.${estimator.kind}}
+
+collector:
+  total_frames: 50_000
+  init_random_frames: 5000
+  frames_per_batch: 100
+replay_buffer:
+  size: 100_000
+optim:
+  batch_size: 128
+  lr: 3.0e-4
+  alpha_lr: 1.0e-3
+network:
+  num_cells: 64
+  depth: 2
+loss:
+  actor_critic_dtype: auto   # bfloat16 critic evaluations on the actor term where the CPU runs it natively (AMX)
+eval:
+  interval_frames: 2500      # 20 evaluations: the return curve and its area (study.py)
+  episodes: 5
+checkpoint:
+  interval_frames: 10_000
+  keep: 2
+logger:
+  log_interval_frames: 1000
+progress_bar: false
+num_threads: 1
+
+hydra:
+  launcher:
+    n_jobs: 2
+  sweep:
+    dir: runs/cpu_study/${env.name}/${now:%Y%m%d-%H%M%S}
+    subdir: ${estimator.kind}_seed${seed}
+  sweeper:
+    params:
+      estimator: sac,atq,qmc
+      seed: 0,1,2,3,4
