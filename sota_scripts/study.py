@@ -1,0 +1,604 @@
+"""Aggregate (and resume) the CPU-scale evidence study of issue 11: SAC vs ATQ vs matched plain QMC.
+
+    python sota_scripts/atq_sac_online.py -m experiment=cpu_study_hopper         # the 15 runs
+    python sota_scripts/study.py aggregate runs/cpu_study/Hopper-v5/<stamp> --out docs/results
+    python sota_scripts/study.py resume runs/cpu_study/Hopper-v5/<stamp>        # commands for what is left
+
+``aggregate`` reads every run directory under the paths given (a folder with ``config.yaml`` and a
+``checkpoints/`` folder, as ``atq_sac_online.py`` writes them) and takes, per run:
+
+* the evaluation history and the counters (frames, updates, wall time over every session of a resumed
+  run) from the run's latest checkpoint (:func:`torchrl_atq.recipes.checkpoint.read_manifest`), so a
+  killed run counts up to its checkpoint and nothing it logged after;
+* the points per update from the CSV logs (``train/num_points`` per log interval; ``train/cum_points``
+  over ``train/updates`` for the run's mean) and the base level ``train/base_level``.
+
+It refuses, naming the run and what to do: a run without config, checkpoint or evaluations, an unfinished
+run (``collector.total_frames`` not reached: resume it first), runs of several environments (one task per
+call: the statistics are per task), two runs of one arm with the same seed, runs whose arms differ in
+anything but the estimator (networks, batch, learning rates, frames, evaluation schedule...), runs of one
+arm whose estimator settings differ, and fewer than two arms.
+
+An arm is the estimator: ``sac``, ``atq`` (adaptive base level), ``qmc<n>`` (plain QMC, n = 2^b points),
+or ``<kind>`` / ``<kind>-b<b>`` for the other kinds. Statistics are computed by rliable (Agarwal et al.
+2021; stratified bootstrap, here over the runs of one task): per arm the IQM of the final evaluation
+return and of the area under the evaluation-return curve (AUC: the trapezoid over the evaluation frames,
+divided by their span, i.e. the mean return over training) with 95% percentile CIs; the probability of
+improvement of ATQ over every other arm with its CI; performance profiles of the final return; and the
+mean return at every evaluation with its CI (the curves). Writes, under ``--out``:
+
+* ``cpu_study.csv``: one row per run (rows of other environments already in the file are kept, this
+  environment's are replaced);
+* ``cpu_study_<env>/``: ``summary.md`` (the tables, and which differences lie inside the CIs),
+  ``aggregates.json``, ``returns.png`` (mean return with 95% CI bands), ``points.png`` (points per update
+  and base level over training: the paper's Fig. 6 analogue), ``wall.png`` (wall clock per arm),
+  ``profiles.png`` (performance profiles).
+
+``resume`` prints one shell command per run of a sweep that has not reached its frames: ``resume=<run
+dir>`` for a run with a checkpoint, the run's own Hydra overrides for one without, and for every job of
+the sweep (``multirun.yaml``: ``hydra.sweeper.params`` and the command-line sweeps) that has no run
+directory yet. Run them two at a time: ``... | xargs -P 2 -I{} sh -c '{}'``.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import json
+import re
+import shlex
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+#: the columns of cpu_study.csv, in order
+COLUMNS = ("env", "estimator", "arm", "seed", "frames", "updates", "final_eval_return", "auc_eval_return",
+           "best_eval_return", "num_evals", "mean_points_per_update", "wall_s", "max_level", "beta",
+           "base_level", "run_dir")
+#: config keys that may differ between the arms of one study: the arm itself, the seed, and what does
+#: not change what is trained (where the run writes, how it is shown)
+FREE_KEYS = ("estimator", "seed", "resume", "device", "num_threads", "progress_bar", "logger", "checkpoint",
+             "hydra", "replay_buffer.scratch_dir")
+ONLINE_SCRIPT = "sota_scripts/atq_sac_online.py"
+
+
+class StudyError(SystemExit):
+    """A refusal: the message says what is wrong and what is accepted (exits with status 2)."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(f"study.py: {message}")
+        self.message = message
+        self.code = 2
+
+    def __str__(self) -> str:
+        return self.message
+
+
+# ---------------------------------------------------------------------------------------- reading
+def _flatten(node, prefix=""):
+    out = {}
+    for key, value in node.items():
+        if isinstance(value, dict):
+            out.update(_flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def find_runs(paths) -> list[Path]:
+    """Run directories (``config.yaml`` beside a ``checkpoints/`` folder or an ``evaluations.jsonl``)
+    under ``paths``; Hydra's ``.hydra/`` copies are skipped. Refuses a path that does not exist or
+    holds no run."""
+    runs = []
+    for p in map(Path, paths):
+        if not p.exists():
+            raise StudyError(f"{str(p)!r} does not exist (give run directories or the sweep directory).")
+        found = [p] if (p / "config.yaml").is_file() else [c.parent for c in sorted(p.rglob("config.yaml"))]
+        for run in found:
+            if ".hydra" in run.parts or ".resume" in run.parts or run in runs:
+                continue
+            if (run / "checkpoints").is_dir() or (run / "evaluations.jsonl").is_file():
+                runs.append(run)
+    if not runs:
+        raise StudyError(f"no run directories under {[str(p) for p in paths]}: a run of "
+                         f"{ONLINE_SCRIPT} holds config.yaml, checkpoints/ and evaluations.jsonl.")
+    return runs
+
+
+def _arm(est: dict) -> str:
+    kind, b = est.get("kind"), est.get("base_level")
+    if kind == "sac":
+        return "sac"
+    if b == "adaptive":
+        return str(kind)
+    if kind in ("qmc", "mc"):
+        return f"{kind}{2 ** int(b)}"
+    return f"{kind}-b{b}"
+
+
+def _last_at_or_before(series, step):
+    rows = [v for s, v in series if s <= step]
+    return rows[-1] if rows else None
+
+
+def load_run(run: Path) -> dict:
+    """One run's identity, settings, evaluation history and counters (see the module docstring)."""
+    from omegaconf import OmegaConf
+
+    from torchrl_atq.recipes.checkpoint import CheckpointError, read_manifest
+    from torchrl_atq.recipes.logging import read_scalars
+
+    run = Path(run)
+    if not (run / "config.yaml").is_file():
+        raise StudyError(f"{str(run)!r} has no config.yaml: not a run directory of {ONLINE_SCRIPT}.")
+    cfg = OmegaConf.to_container(OmegaConf.load(run / "config.yaml"), resolve=False)
+    if "collector" not in cfg or "estimator" not in cfg or "env" not in cfg:
+        raise StudyError(f"{str(run / 'config.yaml')!r} is not an online-recipe config (no collector / "
+                         f"estimator / env section): the study reads runs of {ONLINE_SCRIPT}.")
+    try:
+        manifest = read_manifest(run)
+    except CheckpointError as err:
+        raise StudyError(f"run {str(run)!r} has no readable checkpoint ({err}); the study reads the final "
+                         "counters and evaluations from it. Rerun or resume that run.") from None
+    counters = manifest.get("counters", {})
+    if counters.get("version") != 1 or counters.get("unit") != "frames":
+        raise StudyError(f"run {str(run)!r}: its checkpoint's counters {sorted(counters)} are not an online "
+                         "run state of version 1 (written by an older recipe?); rerun it with this code.")
+    total = int(cfg["collector"]["total_frames"])
+    if int(counters["frames"]) < total:
+        raise StudyError(
+            f"run {str(run)!r} is unfinished: its latest checkpoint is at {counters['frames']} of "
+            f"collector.total_frames={total} frames. Continue it first (python sota_scripts/study.py resume "
+            f"<sweep dir> prints the command), or leave it out."
+        )
+    evals = [e for e in counters.get("evaluations", []) if "return" in e and "frames" in e]
+    if len(evals) < 2:
+        raise StudyError(f"run {str(run)!r} has {len(evals)} evaluation(s) in its checkpoint; the area under "
+                         "the return curve needs at least 2 (eval.interval_frames > 0).")
+    frames = np.array([float(e["frames"]) for e in evals])
+    returns = np.array([float(e["return"]) for e in evals])
+    if not np.all(np.isfinite(returns)):
+        raise StudyError(f"run {str(run)!r} has non-finite evaluation returns: {returns.tolist()}.")
+    area = np.trapezoid if hasattr(np, "trapezoid") else np.trapz
+    scalars = read_scalars(run / "logs")
+    step = int(counters["frames"])
+    cum, upd = scalars.get("train_cum_points", []), scalars.get("train_updates", [])
+    c, u = _last_at_or_before(cum, step), _last_at_or_before(upd, step)
+    if c is None or not u:
+        raise StudyError(f"run {str(run)!r} logged no train/cum_points and train/updates up to frame {step} "
+                         "(logs/scalars/*.csv; logger.backend must be csv).")
+    est = cfg["estimator"]
+    flat = _flatten(cfg)
+    return {
+        "dir": run,
+        "env": str(cfg["env"]["name"]),
+        "estimator": str(est["kind"]),
+        "arm": _arm(est),
+        "seed": int(cfg["seed"]),
+        "frames": step,
+        "updates": int(counters["updates"]),
+        "final_eval_return": float(returns[-1]),
+        "auc_eval_return": float(area(returns, frames) / (frames[-1] - frames[0])),
+        "best_eval_return": float(returns.max()),
+        "num_evals": len(evals),
+        "mean_points_per_update": float(c) / float(u),
+        "wall_s": float(counters["elapsed_s"]),
+        "max_level": est.get("max_level"),
+        "beta": est.get("beta"),
+        "base_level": est.get("base_level"),
+        "eval_frames": frames,
+        "eval_returns": returns,
+        "points": [(s, v) for s, v in scalars.get("train_num_points", []) if s <= step],
+        "base_levels": [(s, v) for s, v in scalars.get("train_base_level", []) if s <= step],
+        "settings": {k: v for k, v in flat.items() if not _is_free(k)},
+        "estimator_settings": {k: v for k, v in flat.items() if k.startswith("estimator.")},
+    }
+
+
+def _is_free(key: str) -> bool:
+    return any(key == k or key.startswith(k + ".") for k in FREE_KEYS)
+
+
+def check_runs(runs: list[dict]) -> dict[str, list[dict]]:
+    """``{arm: runs sorted by seed}``; refuses mixed envs, duplicate seeds, arms that differ in more
+    than the estimator, an arm whose runs differ in estimator settings, and fewer than two arms."""
+    envs = sorted({r["env"] for r in runs})
+    if len(envs) > 1:
+        per = {e: [str(r["dir"]) for r in runs if r["env"] == e][:3] for e in envs}
+        raise StudyError(f"runs of {len(envs)} environments ({', '.join(envs)}): aggregate one task per call "
+                         f"(the bootstrap and the profiles are per task). Runs, e.g.: {per}.")
+    arms = defaultdict(list)
+    for r in runs:
+        arms[r["arm"]].append(r)
+    for arm, members in arms.items():
+        seeds = defaultdict(list)
+        for r in members:
+            seeds[r["seed"]].append(str(r["dir"]))
+        dup = {s: d for s, d in seeds.items() if len(d) > 1}
+        if dup:
+            raise StudyError(f"arm {arm!r} has several runs with the same seed: {dup}. Each seed counts once: "
+                             "pass one run per seed.")
+        ref = members[0]
+        for r in members[1:]:
+            diff = sorted(k for k in set(ref["estimator_settings"]) | set(r["estimator_settings"])
+                          if ref["estimator_settings"].get(k) != r["estimator_settings"].get(k))
+            if diff:
+                raise StudyError(f"runs of arm {arm!r} differ in {', '.join(diff)}: {ref['dir']} and {r['dir']}. "
+                                 "One arm is one estimator setting.")
+        members.sort(key=lambda r: r["seed"])
+    ref = runs[0]
+    for r in runs[1:]:
+        diff = sorted(k for k in set(ref["settings"]) | set(r["settings"])
+                      if ref["settings"].get(k) != r["settings"].get(k))
+        if diff:
+            shown = ", ".join(f"{k}: {ref['settings'].get(k)!r} vs {r['settings'].get(k)!r}" for k in diff[:6])
+            raise StudyError(f"the runs differ in more than the estimator ({shown}{', ...' if len(diff) > 6 else ''}) "
+                             f": {ref['dir']} and {r['dir']}. Every arm of the study must share networks, batch, "
+                             "learning rates, frames and the evaluation schedule.")
+        if not np.array_equal(ref["eval_frames"], r["eval_frames"]):
+            raise StudyError(f"{ref['dir']} and {r['dir']} were evaluated at different frames "
+                             f"({ref['eval_frames'].astype(int).tolist()} vs {r['eval_frames'].astype(int).tolist()}).")
+    if len(arms) < 2:
+        raise StudyError(f"only one arm ({', '.join(arms)}) in {len(runs)} runs: a comparison needs at least two "
+                         "(the study's arms: sac, atq, qmc<n>).")
+    return dict(sorted(arms.items(), key=lambda kv: (_ARM_ORDER.get(kv[1][0]["estimator"], 9), kv[0])))
+
+
+_ARM_ORDER = {"sac": 0, "atq": 1, "qmc": 2}
+
+
+# ---------------------------------------------------------------------------------------- statistics
+def _import_rliable():
+    try:
+        from rliable import library as rly
+        from rliable import metrics
+    except ImportError as err:
+        raise StudyError(f"rliable could not be imported ({err}). Install the study extra: pip install "
+                         "'torchrl-atq[study]' (rliable; its dependency arch needs pandas<3).") from None
+    return rly, metrics
+
+
+def aggregates(arms: dict[str, list[dict]], reps: int, seed: int) -> dict:
+    """rliable's IQM (final, AUC) with 95% CIs per arm, probabilities of improvement of ATQ (else of
+    the first arm) over every other arm, performance profiles and the per-evaluation mean curves."""
+    rly, metrics = _import_rliable()
+    import warnings
+
+    warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)  # arch, via rliable
+
+    def rs():
+        return np.random.RandomState(seed)
+
+    def iqm(x):
+        return np.array([metrics.aggregate_iqm(x)])
+
+    out = {"reps": reps, "confidence": 0.95, "arms": {}, "improvement": {}, "profiles": {}, "curves": {}}
+    for column in ("final_eval_return", "auc_eval_return"):
+        scores = {a: np.array([[r[column]] for r in runs]) for a, runs in arms.items()}
+        point, ci = rly.get_interval_estimates(scores, iqm, reps=reps, random_state=rs())
+        for a in arms:
+            out["arms"].setdefault(a, {})[column] = {
+                "iqm": float(point[a][0]), "lo": float(ci[a][0, 0]), "hi": float(ci[a][1, 0]),
+                "values": [r[column] for r in arms[a]],
+            }
+    names = list(arms)
+    base = "atq" if "atq" in arms else names[0]
+    for column in ("final_eval_return", "auc_eval_return"):
+        pairs = {f"{base}>{o}": (np.array([[r[column]] for r in arms[base]]), np.array([[r[column]] for r in arms[o]]))
+                 for o in names if o != base}
+        point, ci = rly.get_interval_estimates(
+            pairs, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps=reps, random_state=rs())
+        for k in pairs:
+            out["improvement"].setdefault(k, {})[column] = {
+                "p": float(point[k][0]), "lo": float(ci[k][0, 0]), "hi": float(ci[k][1, 0])}
+    finals = {a: np.array([[r["final_eval_return"]] for r in runs]) for a, runs in arms.items()}
+    lo = min(float(v.min()) for v in finals.values())
+    hi = max(float(v.max()) for v in finals.values())
+    taus = np.linspace(lo, hi if hi > lo else lo + 1.0, 81)
+    profiles, profile_cis = rly.create_performance_profile(finals, taus, reps=reps)
+    out["profiles"] = {"tau": taus.tolist(),
+                       **{a: {"fraction": profiles[a].tolist(), "lo": profile_cis[a][0].tolist(),
+                              "hi": profile_cis[a][1].tolist()} for a in arms}}
+    frames = next(iter(arms.values()))[0]["eval_frames"]
+    curves = {a: np.array([[r["eval_returns"]] for r in runs]) for a, runs in arms.items()}  # runs x 1 x evals
+    point, ci = rly.get_interval_estimates(
+        curves, lambda s: np.array([metrics.aggregate_mean(s[..., j]) for j in range(s.shape[-1])]),
+        reps=reps, random_state=rs())
+    out["curves"] = {"frames": frames.tolist(),
+                     **{a: {"mean": point[a].tolist(), "lo": ci[a][0].tolist(), "hi": ci[a][1].tolist()}
+                        for a in arms}}
+    return out
+
+
+def _overlap(a: dict, b: dict) -> bool:
+    return a["lo"] <= b["hi"] and b["lo"] <= a["hi"]
+
+
+def summary_markdown(env: str, arms: dict[str, list[dict]], agg: dict) -> str:
+    lines = [f"# CPU-scale study: {env}", "",
+             f"{sum(len(r) for r in arms.values())} runs; IQM and probability of improvement with "
+             f"95% stratified-bootstrap CIs (rliable, {agg['reps']} resamples, over runs). AUC: mean eval return "
+             "over training (trapezoid over the evaluations / their frame span).", ""]
+    fewest = min(len(r) for r in arms.values())
+    if fewest < 5:
+        lines += [f"**Only {fewest} seed(s) in the smallest arm: a bootstrap over so few runs cannot be wider than "
+                  "their spread, so these CIs understate the uncertainty; the study asks for 5 seeds per arm.**", ""]
+    lines += ["| arm | seeds | frames | IQM final eval return [95% CI] | IQM AUC eval return [95% CI] | "
+              "mean points / update | wall s per run (mean) |", "|---|---|---|---|---|---|---|"]
+    for a, runs in arms.items():
+        f, u = agg["arms"][a]["final_eval_return"], agg["arms"][a]["auc_eval_return"]
+        lines.append(
+            f"| {a} | {', '.join(str(r['seed']) for r in runs)} | {runs[0]['frames']} | {f['iqm']:.1f} "
+            f"[{f['lo']:.1f}, {f['hi']:.1f}] | {u['iqm']:.1f} [{u['lo']:.1f}, {u['hi']:.1f}] | "
+            f"{np.mean([r['mean_points_per_update'] for r in runs]):.2f} | {np.mean([r['wall_s'] for r in runs]):.0f} |")
+    lines += ["", "| comparison | P(improvement), final [95% CI] | P(improvement), AUC [95% CI] |", "|---|---|---|"]
+    for k, v in agg["improvement"].items():
+        f, u = v["final_eval_return"], v["auc_eval_return"]
+        lines.append(f"| {k.replace('>', ' > ')} | {f['p']:.2f} [{f['lo']:.2f}, {f['hi']:.2f}] | "
+                     f"{u['p']:.2f} [{u['lo']:.2f}, {u['hi']:.2f}] |")
+    lines += ["", "Which differences are inside the CIs:", ""]
+    names = list(arms)
+    for column, label in (("final_eval_return", "final"), ("auc_eval_return", "AUC")):
+        for a, b in itertools.combinations(names, 2):
+            x, y = agg["arms"][a][column], agg["arms"][b][column]
+            if _overlap(x, y):
+                lines.append(f"- IQM {label}: {a} {x['iqm']:.1f} vs {b} {y['iqm']:.1f}: the 95% CIs overlap "
+                             "(inside the CIs: not distinguishable at these seeds).")
+            else:
+                hi_arm = a if x["iqm"] > y["iqm"] else b
+                lines.append(f"- IQM {label}: {a} {x['iqm']:.1f} vs {b} {y['iqm']:.1f}: the 95% CIs are disjoint "
+                             f"({hi_arm} higher).")
+        for k, v in agg["improvement"].items():
+            p = v[column]
+            verdict = ("its CI contains 0.5: no evidence either way" if p["lo"] <= 0.5 <= p["hi"]
+                       else f"its CI excludes 0.5 ({'above' if p['lo'] > 0.5 else 'below'})")
+            lines.append(f"- P({k.replace('>', ' > ')}), {label}: {p['p']:.2f} [{p['lo']:.2f}, {p['hi']:.2f}], {verdict}.")
+    lines += ["", "Figures: returns.png (mean eval return, 95% CI bands), points.png (points per update and base "
+              "level over training), wall.png (wall clock per arm), profiles.png (performance profiles, final return).", ""]
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------- figures
+def plot_all(env: str, arms: dict[str, list[dict]], agg: dict, out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    colors = {a: f"C{i}" for i, a in enumerate(arms)}
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    x = np.array(agg["curves"]["frames"])
+    for a in arms:
+        c = agg["curves"][a]
+        ax.plot(x, c["mean"], color=colors[a], label=f"{a} ({len(arms[a])} seeds)")
+        ax.fill_between(x, c["lo"], c["hi"], color=colors[a], alpha=0.2)
+    ax.set(title=f"{env}: eval return (mean, 95% CI)", xlabel="frames", ylabel="eval return")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    written.append(out / "returns.png")
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for a, runs in arms.items():
+        for ax, key, in ((axes[0], "points"), (axes[1], "base_levels")):
+            series = [dict(r[key]) for r in runs if r[key]]
+            if not series:
+                continue
+            steps = sorted(set.intersection(*(set(s) for s in series)))
+            y = np.array([[s[t] for t in steps] for s in series])
+            ax.plot(steps, y.mean(0), color=colors[a], label=f"{a} ({len(series)} seeds)",
+                    linestyle="--" if runs[0]["base_level"] != "adaptive" else "-")
+            ax.fill_between(steps, y.min(0), y.max(0), color=colors[a], alpha=0.2)
+    axes[0].set(title=f"{env}: points evaluated per actor update", xlabel="frames", ylabel="points (log2 axis)")
+    axes[0].set_yscale("log", base=2)
+    axes[1].set(title=f"{env}: base level b (eq. 11)", xlabel="frames", ylabel="b")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize=8)
+    fig.tight_layout()
+    written.append(out / "points.png")
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for i, (a, runs) in enumerate(arms.items()):
+        walls = [r["wall_s"] for r in runs]
+        ax.bar(i, np.mean(walls), color=colors[a], alpha=0.6)
+        ax.scatter([i] * len(walls), walls, color="k", s=12, zorder=3)
+    ax.set_xticks(range(len(arms)), list(arms))
+    ax.set(title=f"{env}: wall clock per run (bar: mean; dots: seeds)", ylabel="seconds")
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    written.append(out / "wall.png")
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+
+    from rliable import plot_utils
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    taus = np.array(agg["profiles"]["tau"])
+    plot_utils.plot_performance_profiles(
+        {a: np.array(agg["profiles"][a]["fraction"]) for a in arms}, taus,
+        performance_profile_cis={a: (np.array(agg["profiles"][a]["lo"]), np.array(agg["profiles"][a]["hi"]))
+                                 for a in arms},
+        colors=colors, ax=ax, xlabel=r"final eval return $\tau$", ylabel=r"fraction of runs with return $> \tau$",
+        labelsize="medium", ticklabelsize="small")
+    ax.legend([plt.Line2D([], [], color=colors[a]) for a in arms], list(arms), fontsize=8)
+    ax.set_title(f"{env}: performance profiles")
+    fig.tight_layout()
+    written.append(out / "profiles.png")
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+    return written
+
+
+# ---------------------------------------------------------------------------------------- outputs
+def _slug(env: str) -> str:
+    return "".join(ch if ch.isalnum() else "_" for ch in env)
+
+
+def write_csv(path: Path, runs: list[dict], env: str) -> int:
+    """Write this env's rows into ``path``, keeping the rows of other envs already there."""
+    kept = []
+    if path.is_file():
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            if reader.fieldnames is None or not set(COLUMNS) <= set(reader.fieldnames):
+                raise StudyError(f"{str(path)!r} exists but is not a study CSV (columns {reader.fieldnames}); "
+                                 "move it away or pass another --out.")
+            kept = [row for row in reader if row["env"] != env]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        w.writerows(kept)
+        for r in sorted(runs, key=lambda r: (_ARM_ORDER.get(r["estimator"], 9), r["arm"], r["seed"])):
+            w.writerow({c: (str(r["dir"]) if c == "run_dir" else r[c]) for c in COLUMNS})
+    return len(kept) + len(runs)
+
+
+def aggregate(paths, out: Path, reps: int = 2000, seed: int = 0) -> dict:
+    """Read, check, aggregate and write (see the module docstring); returns the aggregates."""
+    if reps < 100:
+        raise StudyError(f"--reps must be >= 100 bootstrap resamples, got {reps}.")
+    runs = [load_run(r) for r in find_runs(paths)]
+    arms = check_runs(runs)
+    env = runs[0]["env"]
+    agg = aggregates(arms, reps, seed)
+    out = Path(out)
+    sub = out / f"cpu_study_{_slug(env)}"
+    sub.mkdir(parents=True, exist_ok=True)
+    n_rows = write_csv(out / "cpu_study.csv", runs, env)
+    (sub / "aggregates.json").write_text(json.dumps({"env": env, **agg}, indent=1))
+    text = summary_markdown(env, arms, agg)
+    (sub / "summary.md").write_text(text)
+    figures = plot_all(env, arms, agg, sub)
+    print(text)
+    print(f"{len(runs)} runs of {env} -> {out / 'cpu_study.csv'} ({n_rows} rows), {sub}/: summary.md, "
+          f"aggregates.json, {', '.join(p.name for p in figures)}")
+    return {"env": env, **agg, "figures": [str(p) for p in figures]}
+
+
+# ---------------------------------------------------------------------------------------- resume
+def _sweep_jobs(sweep: Path) -> tuple[list[str], list[dict[str, str]], str]:
+    """What a sweep was to run, from its ``multirun.yaml``: the fixed command-line overrides, one dict
+    of swept values per job (the cartesian product of ``hydra.sweeper.params`` and of the command-line
+    comma lists, the command line winning), and the unresolved ``hydra.sweep.subdir``. Nothing without
+    that file."""
+    from omegaconf import OmegaConf
+
+    path = sweep / "multirun.yaml"
+    if not path.is_file():
+        return [], [], ""
+    hydra = OmegaConf.to_container(OmegaConf.load(path), resolve=False).get("hydra", {})
+    task = [str(o) for o in hydra.get("overrides", {}).get("task", [])]
+    params = {k: str(v) for k, v in (hydra.get("sweeper", {}).get("params") or {}).items()}
+    fixed = []
+    for ov in task:
+        key, _, value = ov.partition("=")
+        if "," in value:
+            params[key] = value
+        else:
+            params.pop(key, None)  # a single value on the command line replaces the preset's sweep
+            fixed.append(ov)
+    sweeps = {}
+    for key, value in params.items():
+        if any(t in value for t in ("range(", "choice(", "interval(", "glob(", "[", "{")):
+            raise StudyError(f"{path}: the sweep {key}={value} is not a plain comma list; resume its jobs by hand.")
+        sweeps[key] = [v.strip() for v in value.split(",")]
+    keys = list(sweeps)
+    jobs = [dict(zip(keys, combo)) for combo in itertools.product(*(sweeps[k] for k in keys))]
+    return fixed, jobs, str(hydra.get("sweep", {}).get("subdir", ""))
+
+
+def _override_key(overrides) -> str:
+    return json.dumps({o.partition("=")[0]: o.partition("=")[2] for o in overrides}, sort_keys=True)
+
+
+def resume_commands(sweep: Path, python: str = "python") -> list[str]:
+    """Shell commands that finish a sweep: one per unfinished run and per job never started."""
+    from omegaconf import OmegaConf
+
+    from torchrl_atq.recipes.checkpoint import CheckpointError, read_manifest
+
+    sweep = Path(sweep)
+    if not sweep.is_dir():
+        raise StudyError(f"{str(sweep)!r} is not a directory (give the sweep directory of the study).")
+    commands, seen = [], set()
+    for cfg_path in sorted(sweep.rglob("config.yaml")):
+        run = cfg_path.parent
+        if ".hydra" in run.parts or ".resume" in run.parts:
+            continue
+        overrides_file = run / ".hydra" / "overrides.yaml"
+        overrides = [str(o) for o in OmegaConf.load(overrides_file)] if overrides_file.is_file() else []
+        overrides = [o for o in overrides if not o.startswith("resume=")]
+        cfg = OmegaConf.load(cfg_path)
+        seen.add(_override_key(overrides))
+        try:
+            frames = int(read_manifest(run)["counters"]["frames"])
+        except (CheckpointError, KeyError):
+            frames = None
+        if frames is not None and frames >= int(cfg.collector.total_frames):
+            continue
+        if not overrides_file.is_file():
+            raise StudyError(f"run {str(run)!r} is unfinished but has no .hydra/overrides.yaml to rebuild its "
+                             "command from; continue it by hand with resume=<run dir> and its settings.")
+        if frames is not None:  # continue from the checkpoint; Hydra's own files of the session go to .resume/
+            extra = [f"resume={run}", f"hydra.run.dir={run}/.resume/" + "${now:%Y%m%d-%H%M%S}"]
+            commands.append(" ".join([python, ONLINE_SCRIPT, *map(shlex.quote, overrides + extra)]))
+        else:  # killed before its first checkpoint: nothing to continue, start it again in a clean dir
+            commands.append(f"rm -rf {shlex.quote(str(run))} && " + " ".join(
+                [python, ONLINE_SCRIPT, *map(shlex.quote, overrides + [f"hydra.run.dir={run}"])]))
+    fixed, jobs, subdir = _sweep_jobs(sweep)
+    for job in jobs:
+        overrides = fixed + [f"{k}={v}" for k, v in job.items()]
+        if _override_key(overrides) in seen:
+            continue
+        run_dir = sweep / _format_subdir(subdir, job)  # the dir Hydra's sweep would have given the job
+        commands.append(" ".join([python, ONLINE_SCRIPT, *map(shlex.quote, overrides + [f"hydra.run.dir={run_dir}"])]))
+    return commands
+
+
+def _format_subdir(subdir: str, job: dict) -> str:
+    """The sweep subdir of a job that never ran, from its swept values (``${estimator.kind}`` is the
+    estimator group's choice; a key it does not sweep, e.g. ``${hydra.job.num}``, becomes ``new``)."""
+    def value(match):
+        key = match.group(1)
+        if key == "estimator.kind":
+            key = "estimator"
+        if key in job:
+            return job[key]
+        return "new"
+
+    return re.sub(r"\$\{([^}]+)\}", value, subdir)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("aggregate", help="CSV, rliable statistics, figures and summary from finished runs")
+    p.add_argument("runs", nargs="+", help="run directories or the sweep directory (searched recursively)")
+    p.add_argument("--out", required=True, help="output directory (cpu_study.csv and cpu_study_<env>/)")
+    p.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (default 2000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
+    r = sub.add_parser("resume", help="print the commands that finish a stopped sweep")
+    r.add_argument("sweep", help="the sweep directory (holding multirun.yaml and the runs)")
+    r.add_argument("--python", default="python", help="interpreter in the printed commands")
+    args = parser.parse_args(argv)
+    if args.command == "aggregate":
+        aggregate(args.runs, Path(args.out), reps=args.reps, seed=args.seed)
+    else:
+        commands = resume_commands(Path(args.sweep), python=args.python)
+        print("\n".join(commands))
+        print(f"study.py: {len(commands)} command(s) left in {args.sweep}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

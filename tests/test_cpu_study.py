@@ -1,0 +1,259 @@
+"""The CPU-scale study of issue 11 (conf/experiment/cpu_study_*.yaml, sota_scripts/study.py).
+
+The slow tests run the Hopper preset itself as a tiny ``-m`` sweep through the online script (joblib, two
+jobs; 2 seeds x 3 arms, 300 frames (100 updates), 16-unit networks) and aggregate it with rliable; then they stop one run
+at an earlier checkpoint, delete another, and finish the sweep with the commands ``study.py resume``
+prints. The fast tests check the refusals on synthetic runs (real checkpoints, made here).
+"""
+from __future__ import annotations
+
+import csv
+import importlib.util
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = [
+    "seed=0,1",
+    "collector.total_frames=300",
+    "collector.init_random_frames=200",
+    "collector.frames_per_batch=50",
+    "replay_buffer.size=1000",
+    "eval.interval_frames=100",
+    "eval.episodes=1",
+    "network.num_cells=16",
+    "optim.batch_size=32",
+    "checkpoint.interval_frames=100",
+    "logger.log_interval_frames=100",
+]
+REQUIRED = {"env", "estimator", "seed", "frames", "final_eval_return", "auc_eval_return",
+            "mean_points_per_update", "wall_s"}
+
+
+@pytest.fixture(scope="module")
+def study():
+    spec = importlib.util.spec_from_file_location("study", ROOT / "sota_scripts" / "study.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _env():
+    return {**os.environ, "OMP_NUM_THREADS": "1", "HYDRA_FULL_ERROR": "1"}
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    pytest.importorskip("rliable")
+    pytest.importorskip("hydra_plugins.hydra_joblib_launcher")
+    out = tmp_path_factory.mktemp("cpu_study") / "sweep"
+    cmd = [sys.executable, "sota_scripts/atq_sac_online.py", "-m", "experiment=cpu_study_hopper", *TINY,
+           f"hydra.sweep.dir={out}"]
+    proc = subprocess.run(cmd, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return out
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.slow
+def test_tiny_sweep_of_the_preset_aggregates_with_rliable(study, sweep, tmp_path):
+    runs = sorted(p.name for p in sweep.iterdir() if (p / "config.yaml").is_file())
+    assert runs == ["atq_seed0", "atq_seed1", "qmc_seed0", "qmc_seed1", "sac_seed0", "sac_seed1"]
+    cfgs = {name: yaml.safe_load((sweep / name / "config.yaml").read_text()) for name in runs}
+    # the preset's arms: b adaptive for ATQ, 2^4 fixed points for QMC, M=5 and beta=0.0007 for all,
+    # and everything else identical (networks, batch, learning rates, frames, evaluation)
+    assert {n: c["estimator"]["base_level"] for n, c in cfgs.items() if n.startswith(("atq", "qmc"))} == {
+        "atq_seed0": "adaptive", "atq_seed1": "adaptive", "qmc_seed0": 4, "qmc_seed1": 4}
+    assert {(c["estimator"]["max_level"], c["estimator"]["beta"], c["loss"]["actor_critic_dtype"]) for c in cfgs.values()} \
+        == {(5, 0.0007, "auto")}
+    shared = [{k: v for k, v in c.items() if k not in ("estimator", "seed")} for c in cfgs.values()]
+    assert all(s == shared[0] for s in shared)
+
+    out = tmp_path / "results"
+    out.mkdir()
+    with open(out / "cpu_study.csv", "w", newline="") as f:  # a row of another task: kept
+        w = csv.DictWriter(f, fieldnames=study.COLUMNS)
+        w.writeheader()
+        w.writerow({c: ("Other-v0" if c == "env" else "0") for c in study.COLUMNS})
+    agg = study.aggregate([sweep], out, reps=200, seed=0)
+
+    rows = _rows(out / "cpu_study.csv")
+    assert REQUIRED <= set(rows[0])
+    assert [r["env"] for r in rows].count("Other-v0") == 1
+    mine = [r for r in rows if r["env"] == "Hopper-v5"]
+    assert len(mine) == 6
+    assert sorted((r["arm"], r["seed"]) for r in mine) == sorted(
+        (a, s) for a in ("sac", "atq", "qmc16") for s in ("0", "1"))
+    for r in mine:
+        assert int(r["frames"]) == 300
+        assert all(math.isfinite(float(r[c])) for c in ("final_eval_return", "auc_eval_return", "wall_s"))
+        assert float(r["wall_s"]) > 0
+        points = float(r["mean_points_per_update"])
+        if r["arm"] == "sac":
+            assert points == 1.0
+        elif r["arm"] == "qmc16":
+            assert points == 16.0
+        else:  # eq. 9's evaluated points at M=5 lie between b=0 (5.06 expected) and b=4 (32)
+            assert 1.0 <= points <= 32.0
+    # the CSV's columns are what the run recorded: its checkpoint's evaluations
+    atq0 = next(r for r in mine if r["arm"] == "atq" and r["seed"] == "0")
+    evals = [yaml.safe_load(line) for line in (sweep / "atq_seed0" / "evaluations.jsonl").read_text().splitlines()]
+    assert float(atq0["final_eval_return"]) == pytest.approx(evals[-1]["return"])
+    f, r = [e["frames"] for e in evals], [e["return"] for e in evals]
+    assert f == [100, 200, 300]
+    trapezoid = sum((r[i] + r[i + 1]) / 2 * (f[i + 1] - f[i]) for i in range(len(f) - 1)) / (f[-1] - f[0])
+    assert float(atq0["auc_eval_return"]) == pytest.approx(trapezoid)
+
+    for arm in ("sac", "atq", "qmc16"):
+        for column in ("final_eval_return", "auc_eval_return"):
+            s = agg["arms"][arm][column]
+            assert all(math.isfinite(s[k]) for k in ("iqm", "lo", "hi"))
+            assert s["lo"] <= s["iqm"] <= s["hi"]
+            assert min(s["values"]) <= s["lo"] and s["hi"] <= max(s["values"])
+        c = agg["curves"][arm]
+        assert len(c["mean"]) == len(agg["curves"]["frames"]) == 3
+        assert all(lo <= m <= hi for lo, m, hi in zip(c["lo"], c["mean"], c["hi"]))
+    assert set(agg["improvement"]) == {"atq>sac", "atq>qmc16"}
+    for v in agg["improvement"].values():
+        for column in ("final_eval_return", "auc_eval_return"):
+            assert 0.0 <= v[column]["lo"] <= v[column]["p"] <= v[column]["hi"] <= 1.0
+    for arm in ("sac", "atq", "qmc16"):
+        fraction = np.array(agg["profiles"][arm]["fraction"])
+        assert np.all((0 <= fraction) & (fraction <= 1)) and np.all(np.diff(fraction) <= 0)
+    sub = out / "cpu_study_Hopper_v5"
+    for name in ("returns.png", "points.png", "wall.png", "profiles.png", "summary.md", "aggregates.json"):
+        assert (sub / name).stat().st_size > 1000 or name.endswith((".md", ".json")), name
+    text = (sub / "summary.md").read_text()
+    assert "Only 2 seed(s)" in text
+    for pair in ("sac vs atq", "sac vs qmc16", "atq vs qmc16"):
+        a, b = pair.split(" vs ")
+        assert sum(f"IQM {k}: {a} " in line and f" vs {b} " in line for k in ("final", "AUC")
+                   for line in text.splitlines()) == 2, pair
+    assert text.count("P(atq > sac)") == 2 and text.count("P(atq > qmc16)") == 2
+
+    # aggregating again replaces this task's rows instead of appending them
+    study.aggregate([sweep], out, reps=200, seed=0)
+    assert len(_rows(out / "cpu_study.csv")) == 7
+
+
+@pytest.mark.slow
+def test_resume_prints_the_commands_that_finish_a_stopped_sweep(study, sweep, tmp_path):
+    stopped = tmp_path / "stopped"
+    shutil.copytree(sweep, stopped)
+    assert study.resume_commands(stopped) == []  # a finished sweep: nothing left
+    # atq seed 1 "killed" after its 200-frame checkpoint, qmc seed 1 never started
+    shutil.rmtree(stopped / "atq_seed1" / "checkpoints" / "step_000000000300")
+    (stopped / "atq_seed1" / "checkpoints" / "latest").write_text("step_000000000200")
+    shutil.rmtree(stopped / "qmc_seed1")
+    with pytest.raises(SystemExit, match="atq_seed1.* is unfinished: its latest checkpoint is at 200 of"):
+        study.aggregate([stopped], tmp_path / "refused", reps=200)
+
+    commands = study.resume_commands(stopped, python=sys.executable)
+    assert len(commands) == 2
+    resume, fresh = commands
+    assert f"resume={stopped / 'atq_seed1'}" in resume and "estimator=atq" in resume and "seed=1" in resume
+    assert "estimator=qmc" in fresh and "seed=1" in fresh and f"hydra.run.dir={stopped / 'qmc_seed1'}" in fresh
+    assert "experiment=cpu_study_hopper" in fresh and "collector.total_frames=300" in fresh and "seed=0,1" not in fresh
+
+    proc = subprocess.run(resume, shell=True, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "Resumed" in proc.stdout
+    assert study.resume_commands(stopped) == [fresh.replace(sys.executable, "python", 1)]
+    agg = study.aggregate([stopped], tmp_path / "out", reps=200)
+    assert {a: len(v["final_eval_return"]["values"]) for a, v in agg["arms"].items()} == {"sac": 2, "atq": 2, "qmc16": 1}
+    row = next(r for r in _rows(tmp_path / "out" / "cpu_study.csv") if r["arm"] == "atq" and r["seed"] == "1")
+    assert int(row["frames"]) == 300
+
+
+# ---------------------------------------------------------------------------------------- refusals
+def _run(root: Path, name: str, *, kind="atq", seed=0, env="Hopper-v5", total=400, frames=400, evals=(200, 400),
+         cells=16, base_level="adaptive", checkpoint=True) -> Path:
+    """A run dir as the online script leaves it: config.yaml, a real checkpoint (RunState counters) and
+    the CSV logs the study reads."""
+    import torch
+
+    from torchrl_atq.recipes.checkpoint import Checkpointer
+    from torchrl_atq.recipes.run_state import RunState
+
+    run = root / name
+    (run / "logs" / "scalars").mkdir(parents=True)
+    cfg = {"seed": seed, "env": {"name": env}, "collector": {"total_frames": total},
+           "estimator": {"kind": kind, "max_level": 5, "beta": 0.0007, "base_level": base_level},
+           "network": {"num_cells": cells}, "eval": {"interval_frames": 200}}
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    (run / "logs" / "scalars" / "train_cum_points.csv").write_text(f"{frames},{20.0 * frames}\n")
+    (run / "logs" / "scalars" / "train_updates.csv").write_text(f"{frames},{float(frames)}\n")
+    if checkpoint:
+        state = RunState(unit="frames")
+        state.start_clock()
+        for f in evals:
+            state.frames = f
+            state.record_eval({"return": float(f + seed)})
+        state.frames = frames
+        state.save(Checkpointer(run / "checkpoints"), {"net": torch.nn.Linear(1, 1)})
+    return run
+
+
+def _load(study, *runs):
+    return [study.load_run(r) for r in runs]
+
+
+def test_refuses_missing_paths_files_and_unfinished_runs(study, tmp_path):
+    with pytest.raises(SystemExit, match="does not exist"):
+        study.find_runs([tmp_path / "nope"])
+    with pytest.raises(SystemExit, match="no run directories under"):
+        study.find_runs([tmp_path])
+    with pytest.raises(SystemExit, match="has no config.yaml"):
+        study.load_run(tmp_path)
+    with pytest.raises(SystemExit, match="no readable checkpoint"):
+        study.load_run(_run(tmp_path, "nockpt", checkpoint=False))
+    with pytest.raises(SystemExit, match="unfinished: its latest checkpoint is at 200 of collector.total_frames=400"):
+        study.load_run(_run(tmp_path, "short", frames=200, evals=(200,)))
+    with pytest.raises(SystemExit, match="has 1 evaluation"):
+        study.load_run(_run(tmp_path, "oneeval", evals=(400,)))
+    other = tmp_path / "offline"
+    other.mkdir()
+    (other / "config.yaml").write_text(yaml.safe_dump({"seed": 0, "dataset": {"name": "x"}}))
+    (other / "checkpoints").mkdir()
+    with pytest.raises(SystemExit, match="not an online-recipe config"):
+        study.load_run(other)
+    run = study.load_run(_run(tmp_path, "ok"))
+    assert run["arm"] == "atq" and run["mean_points_per_update"] == 20.0
+    assert run["auc_eval_return"] == pytest.approx(300.0) and run["final_eval_return"] == 400.0
+    with pytest.raises(SystemExit, match="--reps must be >= 100"):
+        study.aggregate([tmp_path], tmp_path / "out", reps=10)
+
+
+def test_refuses_mixed_envs_duplicate_seeds_and_unmatched_arms(study, tmp_path):
+    sac = _run(tmp_path, "sac0", kind="sac", base_level=0)
+    atq = _run(tmp_path, "atq0")
+    assert list(study.check_runs(_load(study, sac, atq))) == ["sac", "atq"]
+    with pytest.raises(SystemExit, match="runs of 2 environments .*HalfCheetah-v5, Hopper-v5.*one task per call"):
+        study.check_runs(_load(study, sac, atq, _run(tmp_path, "hc", env="HalfCheetah-v5", seed=1)))
+    with pytest.raises(SystemExit, match="arm 'atq' has several runs with the same seed: \\{0:"):
+        study.check_runs(_load(study, sac, atq, _run(tmp_path, "atq0_again")))
+    with pytest.raises(SystemExit, match="differ in more than the estimator \\(network.num_cells: 16 vs 64\\)"):
+        study.check_runs(_load(study, sac, atq, _run(tmp_path, "big", seed=1, cells=64)))
+    with pytest.raises(SystemExit, match="evaluated at different frames"):
+        study.check_runs(_load(study, sac, atq, _run(tmp_path, "evals", seed=1, evals=(100, 400))))
+    with pytest.raises(SystemExit, match="runs of arm 'qmc16' differ in estimator.beta"):
+        q0 = _run(tmp_path, "q0", kind="qmc", base_level=4)
+        q1 = _run(tmp_path, "q1", kind="qmc", base_level=4, seed=1)
+        cfg = yaml.safe_load((q1 / "config.yaml").read_text())
+        cfg["estimator"]["beta"] = 0.001
+        (q1 / "config.yaml").write_text(yaml.safe_dump(cfg))
+        study.check_runs(_load(study, sac, q0, q1))
+    with pytest.raises(SystemExit, match="only one arm \\(atq\\)"):
+        study.check_runs(_load(study, atq, _run(tmp_path, "atq1", seed=1)))
