@@ -77,7 +77,7 @@ def test_tiny_sweep_of_the_preset_aggregates_with_rliable(study, sweep, tmp_path
     assert {n: c["estimator"]["base_level"] for n, c in cfgs.items() if n.startswith(("atq", "qmc"))} == {
         "atq_seed0": "adaptive", "atq_seed1": "adaptive", "qmc_seed0": 4, "qmc_seed1": 4}
     assert {(c["estimator"]["max_level"], c["estimator"]["beta"], c["loss"]["actor_critic_dtype"]) for c in cfgs.values()} \
-        == {(5, 0.0007, "auto")}
+        == {(5, 0.0007, None)}
     shared = [{k: v for k, v in c.items() if k not in ("estimator", "seed")} for c in cfgs.values()]
     assert all(s == shared[0] for s in shared)
 

@@ -51,7 +51,7 @@ network:
   num_cells: 64
   depth: 2
 loss:
-  actor_critic_dtype: auto
+  actor_critic_dtype: null   # exact for every arm: why not bf16, see cpu_study_hopper.yaml
 eval:
   interval_frames: 5000      # 10 evaluations of 5 x 1000 steps
   episodes: 5

@@ -61,7 +61,14 @@ network:
   num_cells: 64
   depth: 2
 loss:
-  actor_critic_dtype: auto   # bfloat16 critic evaluations on the actor term where the CPU runs it natively (AMX)
+  # Exact (float32) critic evaluations on the actor term, for every arm. Not auto (bfloat16 on this AMX
+  # CPU): SAC's actor term never autocasts (it is SACLoss), so bf16 would give ATQ/QMC alone an extra
+  # gradient error, 0.6-1.0x the 16-32-point QMC estimator's own RMSE on a trained Hopper critic
+  # (benchmarks/results/precision/precision_accuracy_trained_hopper.csv): the very difference this study
+  # measures. Nor was bf16 measurably faster at 64x64 here (one Hopper pilot run each, 32 points, 1100
+  # updates under load: 68 ms bf16 vs 48 ms fp32 per update, env steps included). Speed over that:
+  # loss.actor_critic_dtype=auto on the command line (for every arm; study.py refuses mixed settings).
+  actor_critic_dtype: null
 eval:
   interval_frames: 2500      # 20 evaluations: the return curve and its area (study.py)
   episodes: 5
