@@ -52,8 +52,8 @@ def _env():
 
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory):
-    pytest.importorskip("rliable")
-    pytest.importorskip("hydra_plugins.hydra_joblib_launcher")
+    # rliable and the joblib launcher are in the [test] extra: a missing one (or rliable's arch failing
+    # on pandas 3) fails here instead of skipping
     out = tmp_path_factory.mktemp("cpu_study") / "sweep"
     cmd = [sys.executable, "sota_scripts/atq_sac_online.py", "-m", "experiment=cpu_study_hopper", *TINY,
            f"hydra.sweep.dir={out}"]
