@@ -257,3 +257,36 @@ def test_refuses_mixed_envs_duplicate_seeds_and_unmatched_arms(study, tmp_path):
         study.check_runs(_load(study, sac, q0, q1))
     with pytest.raises(SystemExit, match="only one arm \\(atq\\)"):
         study.check_runs(_load(study, atq, _run(tmp_path, "atq1", seed=1)))
+
+
+# ---------------------------------------------------------------------------------------- presets
+@pytest.mark.parametrize("preset, env, returns", [
+    ("cpu_study_hopper", "Hopper-v5", (200.0, 1500.0)),          # Hopper at 50k frames
+    ("cpu_study_halfcheetah", "HalfCheetah-v5", (0.0, 4000.0)),  # HalfCheetah at 50k frames
+])
+def test_presets_move_b_inside_the_returns_reached_and_match_qmc_to_atq(preset, env, returns):
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from torchrl_atq.estimators import expected_evaluated_points
+    from torchrl_atq.scheduler import base_level_for_return
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfgs = {arm: OmegaConf.to_container(compose("online", overrides=[f"experiment={preset}", f"estimator={arm}"]),
+                                            resolve=True) for arm in ("sac", "atq", "qmc")}
+        bumped = compose("online", overrides=[f"experiment={preset}", "estimator=qmc", "study.qmc_base_level=3"])
+    assert bumped.estimator.base_level == 3
+    assert {a: c["estimator"]["base_level"] for a, c in cfgs.items()} == {"sac": 0, "atq": "adaptive", "qmc": 4}
+    rest = [{k: v for k, v in c.items() if k != "estimator"} for c in cfgs.values()]
+    assert rest[0] == rest[1] == rest[2]
+    c = cfgs["atq"]
+    assert c["env"]["name"] == env and c["collector"]["total_frames"] >= 50_000 and c["loss"]["actor_critic_dtype"] is None
+    assert 0 < c["checkpoint"]["interval_frames"] < c["collector"]["total_frames"]
+    m, beta, ref = c["estimator"]["max_level"], c["estimator"]["beta"], c["estimator"]["return_reference"]
+    b_lo, b_hi = (base_level_for_return(r, m, beta, ref) for r in returns)
+    assert b_lo - b_hi >= 2  # eq. 11 moves b by at least two levels over the returns these runs reach
+    points = [expected_evaluated_points(m, base_level_for_return(r, m, beta, ref))
+              for r in np.linspace(*returns, 9)]
+    n_qmc = 2 ** cfgs["qmc"]["estimator"]["base_level"]
+    assert min(points) <= n_qmc <= max(points)  # the QMC arm's default sits inside ATQ's range
+    assert abs(math.log2(n_qmc) - math.log2(np.mean(points))) <= 0.5 + 1e-9  # ATQ's mean, rounded in log2
