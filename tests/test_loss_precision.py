@@ -172,3 +172,26 @@ def test_bad_precision_and_chunk_arguments():
     with pytest.raises(ValueError, match="autocast only lowers precision"):
         loss64(make_batch((4,)).apply(lambda t: t.double() if t.is_floating_point() else t))
     assert check_actor_critic_dtype("null") is None
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_actor_term_chunked_and_bf16():
+    """On CUDA: chunked == unchunked, and bf16 autocast within the rounding bound of the CPU analysis."""
+    batch = make_batch((16,))
+    action = torch.randn(64, 16, 2).tanh()
+    cpu = _loss(critics=1)
+    q_cpu = _reference_min_q(cpu, batch, action).detach()
+    params = cpu._cached_detached_qvalue_params[0].flatten_keys()
+    rows = torch.cat([batch["observation"].expand(64, 16, 3), action], -1).reshape(-1, 5)
+    _, value_bound, _ = _bf16_error_bounds(params, rows)
+    for chunk_rows, dtype in ((None, None), (100, None), (None, "bfloat16"), (100, "bfloat16")):
+        loss = _loss(critics=1, actor_chunk_rows=chunk_rows, actor_critic_dtype=dtype).to("cuda")
+        a = action.to("cuda").requires_grad_(True)
+        q = loss.actor_min_q(batch.to("cuda"), {"action": a})
+        (g,) = torch.autograd.grad(q.sum(), a)
+        assert torch.isfinite(g).all()
+        err = (q.detach().cpu() - q_cpu).abs().double().reshape(-1)
+        if dtype is None:
+            assert err.max() <= 1e-4  # float32 on another device: rounding only
+        else:
+            assert (err <= 1.05 * value_bound + 1e-4).all()
