@@ -1,4 +1,4 @@
-"""Aggregate (and resume) the CPU-scale evidence study of issue 11: SAC vs ATQ vs matched plain QMC.
+r"""Aggregate (and resume) the CPU-scale evidence study of issue 11: SAC vs ATQ vs matched plain QMC.
 
     python sota_scripts/atq_sac_online.py -m experiment=cpu_study_hopper         # the 15 runs
     python sota_scripts/study.py aggregate runs/cpu_study/Hopper-v5/<stamp> --out docs/results
@@ -35,9 +35,12 @@ mean return at every evaluation with its CI (the curves). Writes, under ``--out`
   ``profiles.png`` (performance profiles).
 
 ``resume`` prints one shell command per run of a sweep that has not reached its frames: ``resume=<run
-dir>`` for a run with a checkpoint, the run's own Hydra overrides for one without, and for every job of
+dir>`` for a run with a checkpoint, a fresh start in an emptied dir for one killed before its first
+checkpoint (its own Hydra overrides), and for every job of
 the sweep (``multirun.yaml``: ``hydra.sweeper.params`` and the command-line sweeps) that has no run
-directory yet. Run them two at a time: ``... | xargs -P 2 -I{} sh -c '{}'``.
+directory yet. Run them two at a time: ``... | xargs -d '\n' -P 2 -I{} sh -c '{}'`` (``-d '\n'``: one
+command per line, quotes left to ``sh``; plain ``xargs`` would strip them and ``sh`` would then expand
+the ``${now:...}`` of a resume command).
 """
 from __future__ import annotations
 
@@ -65,7 +68,13 @@ ONLINE_SCRIPT = "sota_scripts/atq_sac_online.py"
 
 
 class StudyError(SystemExit):
-    """A refusal: the message says what is wrong and what is accepted (exits with status 2)."""
+    """A refusal: the message says what is wrong and what is accepted (exits with status 2).
+
+    Examples:
+        >>> err = StudyError("only one arm (atq) in 5 runs")
+        >>> str(err), err.code
+        ('only one arm (atq) in 5 runs', 2)
+    """
 
     def __init__(self, message: str) -> None:
         super().__init__(f"study.py: {message}")

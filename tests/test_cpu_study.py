@@ -167,7 +167,9 @@ def test_resume_prints_the_commands_that_finish_a_stopped_sweep(study, sweep, tm
     assert "estimator=qmc" in fresh and "seed=1" in fresh and f"hydra.run.dir={stopped / 'qmc_seed1'}" in fresh
     assert "experiment=cpu_study_hopper" in fresh and "collector.total_frames=300" in fresh and "seed=0,1" not in fresh
 
-    proc = subprocess.run(resume, shell=True, cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=300)
+    # exactly as the presets' comments say to run them: one command per line through xargs and sh
+    proc = subprocess.run(["xargs", "-d", "\n", "-P", "2", "-I{}", "sh", "-c", "{}"], input=resume + "\n", cwd=ROOT,
+                          env=_env(), capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "Resumed" in proc.stdout
     assert study.resume_commands(stopped) == [fresh.replace(sys.executable, "python", 1)]

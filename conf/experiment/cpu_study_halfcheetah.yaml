@@ -4,7 +4,7 @@
 # of points matched to ATQ's mean, 5 seeds each, 50k frames, identical settings for every arm. 15 runs:
 #   python sota_scripts/atq_sac_online.py -m experiment=cpu_study_halfcheetah
 #   python sota_scripts/study.py aggregate runs/cpu_study/HalfCheetah-v5/<stamp> --out docs/results
-#   python sota_scripts/study.py resume runs/cpu_study/HalfCheetah-v5/<stamp> | xargs -P 2 -I{} sh -c '{}'
+#   python sota_scripts/study.py resume runs/cpu_study/HalfCheetah-v5/<stamp> | xargs -d '\n' -P 2 -I{} sh -c '{}'
 #
 # Reduced from the paper as for Hopper: 64x64 networks, batch 128, 50k frames, M=5, alpha_lr 1e-3, 5k
 # random frames. HalfCheetah episodes never terminate early (1000 steps each), so an evaluation costs

@@ -7,7 +7,7 @@
 # A stopped sweep (SIGTERM / Ctrl-C / reboot): every run checkpoints each 10k frames; print the command
 # that continues each unfinished run (resume=<run dir>) and starts each job that never began, run two at
 # a time:
-#   python sota_scripts/study.py resume runs/cpu_study/Hopper-v5/<stamp> | xargs -P 2 -I{} sh -c '{}'
+#   python sota_scripts/study.py resume runs/cpu_study/Hopper-v5/<stamp> | xargs -d '\n' -P 2 -I{} sh -c '{}'
 #
 # Reduced from the paper (a CPU budget of ~4 CPU-hours for this task; docs/RESULTS.md, issue 11):
 # 64x64 networks (paper 256x256), batch 128 (256), 50k frames (1M), M=5 (10), alpha_lr 1e-3 (3e-4: too
