@@ -18,8 +18,8 @@
 #
 # The QMC arm: 2^study.qmc_base_level points, default 16 (the eq. 11 expectation: 13-20 points over returns
 # 500-2500, more while R < 334). Set it from the ATQ arm's measured mean points per update, rounded to a
-# power of two, as in cpu_study_hopper.yaml:
-#   python sota_scripts/atq_sac_online.py -m experiment=cpu_study_halfcheetah study.qmc_base_level=5
+# power of two, in two steps as in cpu_study_hopper.yaml (estimator=sac,atq first, then estimator=qmc
+# study.qmc_base_level=<round(log2 mean)>, aggregated together).
 defaults:
   - override /env: halfcheetah
   - override /hydra/launcher: joblib_local

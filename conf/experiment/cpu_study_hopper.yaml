@@ -9,7 +9,8 @@
 # a time:
 #   python sota_scripts/study.py resume runs/cpu_study/Hopper-v5/<stamp> | xargs -d '\n' -P 2 -I{} sh -c '{}'
 #
-# Reduced from the paper (a CPU budget of ~4 CPU-hours for this task; docs/RESULTS.md, issue 11):
+# Reduced from the paper (about 3 CPU-hours for this task at the earlier Hopper runs' speed, up to 9 on a
+# heavily loaded machine: docs/RESULTS.md, section 5):
 # 64x64 networks (paper 256x256), batch 128 (256), 50k frames (1M), M=5 (10), alpha_lr 1e-3 (3e-4: too
 # slow for 45k updates, measured in the quickstart), 5k random frames. The same for every arm.
 #
@@ -22,13 +23,17 @@
 # Table 2's beta unchanged would keep b = 4 up to R = 400 and reach b = 2 only at 1410.
 #
 # The QMC arm. Its points should equal ATQ's measured mean points per update rounded to a power of two
-# (log2 rounded to the nearest integer). Default 16 (study.qmc_base_level=4): the eq. 11 expectation over
-# returns 200-1000 is 13-20 points (b = 3 or 2), ~20 with the early b = 4 updates. After a pilot ATQ run
-# (or the sweep's ATQ arm: mean_points_per_update in study.py's CSV, or train_cum_points / train_updates),
-# set it to round(log2(mean points)) (must be < M):
-#   python sota_scripts/atq_sac_online.py -m experiment=cpu_study_hopper study.qmc_base_level=5
-# A single run outside the sweep: experiment=cpu_study_hopper estimator=qmc seed=0 (same b), or the
-# plain form estimator=qmc estimator.base_level=<log2 n> (not inside this sweep: it would fix ATQ's b too).
+# (log2 rounded to the nearest integer). Default 16 (study.qmc_base_level=4): eq. 9's expected evaluated
+# points averaged over returns 200-1500 is 14.8 (b = 3 or 2); the early b = 4 updates (32 points) push
+# the measured mean up. The one command above uses that default. Matched to the measurement instead,
+# in two steps (the same study; study.py aggregates both sweep dirs together):
+#   python sota_scripts/atq_sac_online.py -m experiment=cpu_study_hopper estimator=sac,atq
+#   python sota_scripts/study.py aggregate runs/cpu_study/Hopper-v5/<stamp1> --out /tmp/pilot   # ATQ's mean_points_per_update
+#   python sota_scripts/atq_sac_online.py -m experiment=cpu_study_hopper estimator=qmc study.qmc_base_level=<round(log2 mean)>
+#   python sota_scripts/study.py aggregate runs/cpu_study/Hopper-v5/<stamp1> runs/cpu_study/Hopper-v5/<stamp2> --out docs/results
+# (a finished run's summary.json also has mean_points_per_update; the level must be < M = 5). A single
+# run outside a sweep: experiment=cpu_study_hopper estimator=qmc seed=0 [study.qmc_base_level=...]. Not
+# estimator.base_level=<log2 n> inside this sweep: it would fix ATQ's b too.
 defaults:
   - override /env: hopper
   - override /hydra/launcher: joblib_local
