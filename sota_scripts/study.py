@@ -600,12 +600,16 @@ def main(argv=None) -> int:
     r.add_argument("sweep", help="the sweep directory (holding multirun.yaml and the runs)")
     r.add_argument("--python", default="python", help="interpreter in the printed commands")
     args = parser.parse_args(argv)
-    if args.command == "aggregate":
-        aggregate(args.runs, Path(args.out), reps=args.reps, seed=args.seed)
-    else:
-        commands = resume_commands(Path(args.sweep), python=args.python)
-        print("\n".join(commands))
-        print(f"study.py: {len(commands)} command(s) left in {args.sweep}", file=sys.stderr)
+    try:
+        if args.command == "aggregate":
+            aggregate(args.runs, Path(args.out), reps=args.reps, seed=args.seed)
+        else:
+            commands = resume_commands(Path(args.sweep), python=args.python)
+            print("\n".join(commands))
+            print(f"study.py: {len(commands)} command(s) left in {args.sweep}", file=sys.stderr)
+    except StudyError as err:
+        print(f"study.py: {err}", file=sys.stderr)
+        return err.code
     return 0
 
 

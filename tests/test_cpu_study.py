@@ -261,6 +261,13 @@ def test_refuses_mixed_envs_duplicate_seeds_and_unmatched_arms(study, tmp_path):
         study.check_runs(_load(study, atq, _run(tmp_path, "atq1", seed=1)))
 
 
+def test_command_line_prints_the_refusal_and_exits_2(study, tmp_path, capsys):
+    assert study.main(["aggregate", str(tmp_path / "nope"), "--out", str(tmp_path / "out")]) == 2
+    assert "study.py: " in capsys.readouterr().err and not (tmp_path / "out").exists()
+    assert study.main(["resume", str(tmp_path / "nope")]) == 2
+    assert "is not a directory" in capsys.readouterr().err
+
+
 # ---------------------------------------------------------------------------------------- presets
 @pytest.mark.parametrize("preset, env, returns", [
     ("cpu_study_hopper", "Hopper-v5", (200.0, 1500.0)),          # Hopper at 50k frames
