@@ -321,17 +321,27 @@ def memory_probe(n, dtype, chunk_rows, critics, batch_size):
 
 
 def main_memory(args, out):
+    """Peak RSS added by the actor term, with glibc's default malloc settings and with its mmap
+    threshold at 64 KiB (``MALLOC_MMAP_THRESHOLD_=65536``: freed blocks go back to the OS at once, so
+    the peak is the memory actually live; with the defaults, freed [rows, 256] blocks stay in the
+    process heap and the RSS peak also counts fragmentation)."""
     rows = []
     for n in args.points:
         for dtype in args.dtypes:
             for chunk in ("auto", "none"):
-                cmd = [sys.executable, __file__, "--memory-probe", str(n), dtype, chunk, str(args.critics[0]),
-                       str(args.batch), "--threads", str(args.threads)]
-                mib = float(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.split()[-1])
-                rows.append({"n": n, "batch": args.batch, "critics": args.critics[0], "dtype": dtype,
-                             "chunk_rows": chunk, "peak_rss_added_mib": round(mib, 1)})
-                print(rows[-1], flush=True)
+                for malloc in ("default", "mmap_threshold_64k"):
+                    env = dict(os.environ)
+                    if malloc != "default":
+                        env["MALLOC_MMAP_THRESHOLD_"] = "65536"
+                    cmd = [sys.executable, __file__, "--memory-probe", str(n), dtype, chunk, str(args.critics[0]),
+                           str(args.batch), "--threads", str(args.threads)]
+                    res = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env)
+                    mib = float(res.stdout.split()[-1])
+                    rows.append({"n": n, "batch": args.batch, "critics": args.critics[0], "dtype": dtype,
+                                 "chunk_rows": chunk, "malloc": malloc, "peak_rss_added_mib": round(mib, 1)})
+                    print(rows[-1], flush=True)
     write_csv(out / "memory.csv", rows)
+    write_markdown(out / "memory.md", rows, "Peak RSS added by one update at n points over one at n = 1")
 
 
 def main_compile(args, device, out):

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import torch
 import torch.distributions as D
+import torch.utils.checkpoint
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import CompositeDistribution, dispatch
 from tensordict.utils import unravel_key
@@ -481,20 +482,72 @@ class ATQSACLoss(SACLoss):
             action_numel(dist, batch_ndim), device=loc.device, dtype=loc.dtype
         )
         n = noise.shape[0]
-        leaf_actions, log_prob = reparameterize_leaves_at(dist, noise, batch_ndim)
-        # a composite actor's leaves sit under the action key, as SACLoss writes its sample
-        action_key = self.tensor_keys.action
-        prefix = (action_key,) if isinstance(action_key, str) else tuple(action_key)
-        actions = {unravel_key(prefix + leaf) if leaf else action_key: a for leaf, a in leaf_actions.items()}
+        per_chunk = self._points_per_chunk(n, tensordict)
+        if per_chunk >= n or not torch.is_grad_enabled():
+            leaf_actions, log_prob = reparameterize_leaves_at(dist, noise, batch_ndim)
+            min_q = self.actor_min_q(tensordict, self._keyed_actions(leaf_actions))
+            if log_prob.shape != min_q.shape:
+                raise RuntimeError(f"Losses shape mismatch: {log_prob.shape} and {min_q.shape}")
+            loss_actor, weighted_log_prob = self._weighted_terms(point_weight, log_prob, min_q, batch_ndim)
+        else:
+            # chunk by chunk: the critics' values and dQ/da without a graph, then the actor side
+            # (actions, log-probs, the linearised min_q) under activation checkpointing, so neither
+            # the critics' nor the actor side's [n, N] activations are kept for the backward pass
+            loss_actor, weighted_log_prob = 0.0, 0.0
+            for start in range(0, n, per_chunk):
+                x, w = noise[start:start + per_chunk], point_weight[start:start + per_chunk]
+                with torch.no_grad():
+                    chunk_actions = self._keyed_actions(reparameterize_leaves_at(dist, x, batch_ndim)[0])
+                value, grads = self._min_q_and_action_grad(tensordict, chunk_actions, need_grad=True)
+                keys = list(grads)
 
-        min_q = self.actor_min_q(tensordict, actions)
-        if log_prob.shape != min_q.shape:
-            raise RuntimeError(f"Losses shape mismatch: {log_prob.shape} and {min_q.shape}")
-        w = point_weight.reshape(n, *([1] * batch_ndim))
-        loss_actor = (w * (self._alpha * log_prob - min_q)).sum(0)
-        weighted_log_prob = (w * log_prob.detach()).sum(0)
+                def chunk_terms(x, w, value, *grads, keys=keys):
+                    leaf_actions, log_prob = reparameterize_leaves_at(dist, x, batch_ndim)
+                    actions = self._keyed_actions(leaf_actions)
+                    min_q = _linearised(value, {k: actions[k] for k in keys}, dict(zip(keys, grads)), batch_ndim)
+                    return self._weighted_terms(w, log_prob, min_q, batch_ndim)
+
+                terms = torch.utils.checkpoint.checkpoint(
+                    chunk_terms, x, w, value, *(grads[k] for k in keys), use_reentrant=False
+                )
+                loss_actor, weighted_log_prob = loss_actor + terms[0], weighted_log_prob + terms[1]
         loss_actor = self._reduce_loss(loss_actor, tensordict=tensordict, weights=weights)
         return loss_actor, {"log_prob": weighted_log_prob}
+
+    def _keyed_actions(self, leaf_actions: dict) -> dict:
+        """``{leaf: action}`` keyed as the critics read them: a composite actor's leaves sit under the
+        action key, as SACLoss writes its sample."""
+        action_key = self.tensor_keys.action
+        prefix = (action_key,) if isinstance(action_key, str) else tuple(action_key)
+        return {unravel_key(prefix + leaf) if leaf else action_key: a for leaf, a in leaf_actions.items()}
+
+    def _weighted_terms(self, point_weight: Tensor, log_prob: Tensor, min_q: Tensor, batch_ndim: int):
+        """Per-state ``sum_i w_i (alpha log pi - min_q)`` and ``sum_i w_i log pi`` (detached)."""
+        w = point_weight.reshape(point_weight.shape[0], *([1] * batch_ndim))
+        return (w * (self._alpha * log_prob - min_q)).sum(0), (w * log_prob.detach()).sum(0)
+
+    def _points_per_chunk(self, n: int, tensordict: TensorDictBase) -> int:
+        chunk_rows = self.resolved_chunk_rows
+        return n if chunk_rows is None else max(1, chunk_rows // max(tensordict.numel(), 1))
+
+    def _min_q_and_action_grad(self, tensordict: TensorDictBase, actions: dict, need_grad: bool):
+        """``(min_q [c, *batch], {key: dQ/da})`` of one chunk of rows, without a graph (``{}`` if not
+        ``need_grad``): the critics' activations are freed when this returns."""
+        first = next(iter(actions.values()))
+        params = self.qvalue_network_params.detach()  # as SACLoss's actor term (views, no copy)
+        cast = _autocast_dtype(first.device, self.actor_critic_dtype, next(iter(params.values(True, True))).dtype)
+        call = self._loop_qnetworkN0 if self.actor_critic_call == "loop" else self._vmap_qnetworkN0
+        chunk = {key: a.detach().requires_grad_(need_grad) for key, a in actions.items()}
+        with torch.enable_grad() if need_grad else torch.no_grad():
+            td_q = tensordict.select(*self.qvalue_network.in_keys, strict=False)
+            td_q = td_q.expand(first.shape[0], *tensordict.shape)
+            for key, value in chunk.items():
+                td_q.set(key, value)
+            with torch.autocast(first.device.type, dtype=cast or torch.bfloat16, enabled=cast is not None):
+                td_q = call(td_q, params)
+            q = td_q.get(self.tensor_keys.state_action_value).min(0)[0].squeeze(-1).to(first.dtype)
+            grads = dict(zip(chunk, torch.autograd.grad(q.sum(), list(chunk.values())))) if need_grad else {}
+        return q.detach(), grads
 
     def actor_min_q(self, tensordict: TensorDictBase, actions: dict) -> Tensor:
         """``min_k Q_k(s_j, a_ij)`` on the ``[n, *batch]`` rows of the actor term.
@@ -511,44 +564,36 @@ class ATQSACLoss(SACLoss):
             class docstring.
         """
         first = next(iter(actions.values()))
-        n, out_dtype = first.shape[0], first.dtype
-        params = self.qvalue_network_params.detach()  # as SACLoss's actor term (views, no copy)
-        device = first.device
-        cast = _autocast_dtype(device, self.actor_critic_dtype, next(iter(params.values(True, True))).dtype)
-        call = self._loop_qnetworkN0 if self.actor_critic_call == "loop" else self._vmap_qnetworkN0
-        states = tensordict.select(*self.qvalue_network.in_keys, strict=False)
-        value_key = self.tensor_keys.state_action_value
-
-        def evaluate(chunk: dict) -> Tensor:
-            td_q = states.expand(next(iter(chunk.values())).shape[0], *tensordict.shape)
-            for key, value in chunk.items():
+        n = first.shape[0]
+        per_chunk = self._points_per_chunk(n, tensordict)
+        if per_chunk >= n:  # one call, differentiated by autograd like SACLoss
+            params = self.qvalue_network_params.detach()
+            cast = _autocast_dtype(first.device, self.actor_critic_dtype, next(iter(params.values(True, True))).dtype)
+            call = self._loop_qnetworkN0 if self.actor_critic_call == "loop" else self._vmap_qnetworkN0
+            td_q = tensordict.select(*self.qvalue_network.in_keys, strict=False).expand(n, *tensordict.shape)
+            for key, value in actions.items():
                 td_q.set(key, value)
-            with torch.autocast(device.type, dtype=cast or torch.bfloat16, enabled=cast is not None):
+            with torch.autocast(first.device.type, dtype=cast or torch.bfloat16, enabled=cast is not None):
                 td_q = call(td_q, params)
-            return td_q.get(value_key).min(0)[0].squeeze(-1).to(out_dtype)
-
-        chunk_rows = self.resolved_chunk_rows
-        per_chunk = n if chunk_rows is None else max(1, chunk_rows // max(tensordict.numel(), 1))
-        if per_chunk >= n:
-            return evaluate(actions)  # one call, differentiated by autograd like SACLoss
+            return td_q.get(self.tensor_keys.state_action_value).min(0)[0].squeeze(-1).to(first.dtype)
         need_grad = torch.is_grad_enabled() and any(a.requires_grad for a in actions.values())
         values, grads = [], {key: [] for key in actions}
         for start in range(0, n, per_chunk):
-            chunk = {key: a[start:start + per_chunk].detach().requires_grad_(need_grad) for key, a in actions.items()}
-            with torch.enable_grad() if need_grad else torch.no_grad():
-                q = evaluate(chunk)
-                if need_grad:
-                    for key, g in zip(chunk, torch.autograd.grad(q.sum(), list(chunk.values()))):
-                        grads[key].append(g)
-            values.append(q.detach())
+            chunk = {key: a[start:start + per_chunk] for key, a in actions.items()}
+            q, g = self._min_q_and_action_grad(tensordict, chunk, need_grad)
+            values.append(q)
+            for key, value in g.items():
+                grads[key].append(value)
         min_q = torch.cat(values)
         if not need_grad:
             return min_q
-        # each row's value depends on its own action only: value + <a - sg(a), dQ/da> has the exact
-        # value and the exact gradient w.r.t. the actions, without keeping the critics' activations
-        batch_ndim = tensordict.ndim
-        for key, a in actions.items():
-            g = torch.cat(grads[key])
-            inner = (a - a.detach()) * g
-            min_q = min_q + (inner.sum(tuple(range(1 + batch_ndim, inner.ndim))) if inner.ndim > 1 + batch_ndim else inner)
-        return min_q
+        return _linearised(min_q, actions, {key: torch.cat(g) for key, g in grads.items()}, tensordict.ndim)
+
+
+def _linearised(value: Tensor, actions: dict, grads: dict, batch_ndim: int) -> Tensor:
+    """``value + sum_k <a_k - sg(a_k), g_k>``: each row's value depends on its own action only, so this
+    has the exact value and the exact gradient w.r.t. the actions, without the critics' graph."""
+    for key, a in actions.items():
+        inner = (a - a.detach()) * grads[key]
+        value = value + (inner.sum(tuple(range(1 + batch_ndim, inner.ndim))) if inner.ndim > 1 + batch_ndim else inner)
+    return value
