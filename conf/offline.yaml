@@ -55,7 +55,7 @@ loss:
   # actor-gradient error 0.6-8x the 16..1024-point QMC estimator's own (fp16: 0.19-1.3x);
   # benchmarks/precision_accuracy.py, docs/RESULTS.md.
   actor_critic_dtype: null
-  # rows per chunk of that evaluation: auto (4096 on the CPU, one chunk elsewhere), null (one chunk) or an int
+  # rows per chunk of that evaluation: auto (CPU: 8192 exact, 16384 bf16/fp16; one chunk elsewhere), null or an int
   actor_chunk_rows: auto
 
 eval:

@@ -32,9 +32,11 @@ ACTOR_CRITIC_CALLS = ("auto", "vmap", "loop")
 #: accepted names of ``ATQSACLoss(actor_critic_dtype=...)`` (``None`` or a ``torch.dtype`` also work)
 ACTOR_CRITIC_DTYPES = {"bfloat16": torch.bfloat16, "float16": torch.float16, "float32": torch.float32}
 
-#: rows (points x states) per chunk of the actor term on the CPU with ``actor_chunk_rows="auto"``;
-#: measured by ``benchmarks/update_cost.py --chunks`` (docs/RESULTS.md): bf16 stays in cache there
-AUTO_CHUNK_ROWS_CPU = 4096
+#: rows (points x states) per chunk of the actor term on the CPU with ``actor_chunk_rows="auto"``, for
+#: exact and for bf16/fp16 critic evaluations; chosen from ``benchmarks/update_cost.py --chunk-sweep``
+#: (docs/RESULTS.md; 1024-row chunks were slowest in both precisions, one chunk for all rows too at n=1024)
+AUTO_CHUNK_ROWS_CPU = 8192
+AUTO_CHUNK_ROWS_CPU_LOW_PRECISION = 16384
 
 
 def check_actor_critic_dtype(value) -> torch.dtype | None:
@@ -302,8 +304,9 @@ class ATQSACLoss(SACLoss):
             and its gradient with respect to the actions are computed at once and its
             activations freed, so the memory of the actor term does not grow with ``n`` (only
             ``min_q`` and ``dQ/da`` are kept, which is all the actor's gradient needs), and on a
-            CPU the rows stay in cache. ``"auto"`` (default): ``AUTO_CHUNK_ROWS_CPU`` rows on the
-            CPU (measured fastest), no chunking on other devices. ``None``: never chunk. When
+            CPU the rows stay in cache. ``"auto"`` (default): on the CPU ``AUTO_CHUNK_ROWS_CPU``
+            rows (8192) for exact evaluations and ``AUTO_CHUNK_ROWS_CPU_LOW_PRECISION`` (16384) under
+            bf16/fp16 (measured), no chunking on other devices. ``None``: never chunk. When
             all rows fit in one chunk the critics are called once and differentiated by autograd
             as in SACLoss (bit-identical to the unchunked loss); chunked, values are the same and
             gradients agree to rounding.
@@ -430,7 +433,9 @@ class ATQSACLoss(SACLoss):
     def resolved_chunk_rows(self) -> int | None:
         """Rows per chunk of the actor term on the critics' current device (``None``: one chunk)."""
         if self.actor_chunk_rows == "auto":
-            return AUTO_CHUNK_ROWS_CPU if self.log_alpha.device.type == "cpu" else None
+            if self.log_alpha.device.type != "cpu":
+                return None
+            return AUTO_CHUNK_ROWS_CPU if self.actor_critic_dtype is None else AUTO_CHUNK_ROWS_CPU_LOW_PRECISION
         return self.actor_chunk_rows
 
     def _make_vmap(self):
