@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from torchrl_atq.recipes.config import RESUMABLE_CHANGES
+from torchrl_atq.recipes.config import RESUMABLE_CHANGES, flatten_config
 from torchrl_atq.recipes.logging import read_scalars, scalar_file_name
 
 #: config keys that never separate groups: the seed (aggregated) and what does not change training
@@ -59,14 +59,6 @@ def find_runs(paths: list[str]) -> list[Path]:
     return runs
 
 
-def _flatten(node, prefix=""):
-    out = {}
-    for key, value in node.items():
-        if isinstance(value, dict):
-            out.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
 
 
 def _is_setting(key: str) -> bool:
@@ -77,7 +69,7 @@ def load_run(run: Path) -> dict:
     """A run's env, unit (``frames`` online, ``updates`` offline), seed, flat config and scalars."""
     from omegaconf import OmegaConf
 
-    flat = _flatten(OmegaConf.to_container(OmegaConf.load(run / "config.yaml"), resolve=False))
+    flat = flatten_config(OmegaConf.to_container(OmegaConf.load(run / "config.yaml"), resolve=False))
     return {
         "dir": run,
         "env": str(flat.get("env.name") or flat.get("dataset.name") or "?"),

@@ -56,6 +56,8 @@ from pathlib import Path
 
 import numpy as np
 
+from torchrl_atq.recipes.config import flatten_config
+
 #: the columns of cpu_study.csv, in order
 COLUMNS = ("env", "estimator", "arm", "seed", "frames", "updates", "final_eval_return", "auc_eval_return",
            "best_eval_return", "num_evals", "mean_points_per_update", "wall_s", "max_level", "beta",
@@ -86,14 +88,6 @@ class StudyError(SystemExit):
 
 
 # ---------------------------------------------------------------------------------------- reading
-def _flatten(node, prefix=""):
-    out = {}
-    for key, value in node.items():
-        if isinstance(value, dict):
-            out.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
 
 
 def find_runs(paths) -> list[Path]:
@@ -179,7 +173,7 @@ def load_run(run: Path) -> dict:
         raise StudyError(f"run {str(run)!r} logged no train/cum_points and train/updates up to frame {step} "
                          "(logs/scalars/*.csv; logger.backend must be csv).")
     est = cfg["estimator"]
-    flat = _flatten(cfg)
+    flat = flatten_config(cfg)
     return {
         "dir": run,
         "env": str(cfg["env"]["name"]),

@@ -37,6 +37,7 @@ __all__ = [
     "check_logger_backend",
     "check_online_config",
     "check_run_config",
+    "flatten_config",
     "resolve_device",
 ]
 
@@ -357,6 +358,22 @@ RESUMABLE_CHANGES = (
 )
 
 
+def flatten_config(node: dict, prefix: str = "") -> dict:
+    """``{"a.b.c": value}`` for every leaf of a nested dict (a config container).
+
+    Examples:
+        >>> flatten_config({"seed": 0, "optim": {"lr": 3e-4, "adam": {"eps": 1e-8}}})
+        {'seed': 0, 'optim.lr': 0.0003, 'optim.adam.eps': 1e-08}
+    """
+    out = {}
+    for key, value in node.items():
+        if isinstance(value, dict):
+            out.update(flatten_config(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
 def resume_metadata(cfg, specs: dict | None = None, recipe: str = "online") -> dict:
     """The facts a resumed run must share with its checkpoint: every resolved config value except
     :data:`RESUMABLE_CHANGES`, plus the env's observation / action sizes.
@@ -375,17 +392,9 @@ def resume_metadata(cfg, specs: dict | None = None, recipe: str = "online") -> d
         flat["obs_dim"] = int(specs["obs_dim"])
         flat["action_dim"] = int(specs["action_dim"])
 
-    def walk(node, prefix):
-        for key, value in node.items():
-            name = f"{prefix}{key}"
-            if any(name == k or name.startswith(k + ".") for k in RESUMABLE_CHANGES):
-                continue
-            if isinstance(value, dict):
-                walk(value, name + ".")
-            else:
-                flat[name] = value
-
     container = OmegaConf.to_container(cfg, resolve=True)
     container.pop("hydra", None)
-    walk(container, "")
+    for name, value in flatten_config(container).items():
+        if not any(name == k or name.startswith(k + ".") for k in RESUMABLE_CHANGES):
+            flat[name] = value
     return dict(sorted(flat.items(), key=lambda kv: (kv[0] not in ("recipe", "obs_dim", "action_dim"), kv[0])))
