@@ -22,7 +22,7 @@ fi
 python -c "import torch, torchrl, tensordict; print('torch', torch.__version__, 'torchrl', torchrl.__version__, 'tensordict', tensordict.__version__)" | tee -a "$OUT/device.txt"
 
 if [ "$QUICK" = 1 ]; then
-  POINTS="1 16"; BIG_POINTS="16"; ROUNDS=2; CRITICS10_POINTS="16"; RUN_S=${RUN_S_QUICK:-40}
+  POINTS="1 16"; BIG_POINTS="1"; ROUNDS=2; CRITICS10_POINTS="16"; RUN_S=${RUN_S_QUICK:-40}
 else
   POINTS="1 16 64 256 1024"; BIG_POINTS="64"; ROUNDS=7; CRITICS10_POINTS="1 16 64 256 1024"
 fi

@@ -11,7 +11,6 @@
 # the evaluation returns, then writes the plots and a summary table under $OUT/fig.
 set -uo pipefail
 cd "$(dirname "$0")/.."
-export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"
 PER_RUN_S=${PER_RUN_S:-320}
 OUT=${OUT:-runs/gpu_online}
 SEED=${SEED:-0}
