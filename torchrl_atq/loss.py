@@ -535,22 +535,26 @@ class ATQSACLoss(SACLoss):
         chunk_rows = self.resolved_chunk_rows
         return n if chunk_rows is None else max(1, chunk_rows // max(tensordict.numel(), 1))
 
-    def _min_q_and_action_grad(self, tensordict: TensorDictBase, actions: dict, need_grad: bool):
-        """``(min_q [c, *batch], {key: dQ/da})`` of one chunk of rows, without a graph (``{}`` if not
-        ``need_grad``): the critics' activations are freed when this returns."""
+    def _evaluate_min_q(self, tensordict: TensorDictBase, actions: dict) -> Tensor:
+        """``min_k Q_k`` on the ``[c, *batch]`` rows of ``actions`` (one critic call per critic or
+        SACLoss's vmap, under ``actor_critic_dtype`` autocast), in the actions' dtype."""
         first = next(iter(actions.values()))
         params = self.qvalue_network_params.detach()  # as SACLoss's actor term (views, no copy)
         cast = _autocast_dtype(first.device, self.actor_critic_dtype, next(iter(params.values(True, True))).dtype)
         call = self._loop_qnetworkN0 if self.actor_critic_call == "loop" else self._vmap_qnetworkN0
+        td_q = tensordict.select(*self.qvalue_network.in_keys, strict=False).expand(first.shape[0], *tensordict.shape)
+        for key, value in actions.items():
+            td_q.set(key, value)
+        with torch.autocast(first.device.type, dtype=cast or torch.bfloat16, enabled=cast is not None):
+            td_q = call(td_q, params)
+        return td_q.get(self.tensor_keys.state_action_value).min(0)[0].squeeze(-1).to(first.dtype)
+
+    def _min_q_and_action_grad(self, tensordict: TensorDictBase, actions: dict, need_grad: bool):
+        """``(min_q [c, *batch], {key: dQ/da})`` of one chunk of rows, without a graph (``{}`` if not
+        ``need_grad``): the critics' activations are freed when this returns."""
         chunk = {key: a.detach().requires_grad_(need_grad) for key, a in actions.items()}
         with torch.enable_grad() if need_grad else torch.no_grad():
-            td_q = tensordict.select(*self.qvalue_network.in_keys, strict=False)
-            td_q = td_q.expand(first.shape[0], *tensordict.shape)
-            for key, value in chunk.items():
-                td_q.set(key, value)
-            with torch.autocast(first.device.type, dtype=cast or torch.bfloat16, enabled=cast is not None):
-                td_q = call(td_q, params)
-            q = td_q.get(self.tensor_keys.state_action_value).min(0)[0].squeeze(-1).to(first.dtype)
+            q = self._evaluate_min_q(tensordict, chunk)
             grads = dict(zip(chunk, torch.autograd.grad(q.sum(), list(chunk.values())))) if need_grad else {}
         return q.detach(), grads
 
@@ -572,15 +576,7 @@ class ATQSACLoss(SACLoss):
         n = first.shape[0]
         per_chunk = self._points_per_chunk(n, tensordict)
         if per_chunk >= n:  # one call, differentiated by autograd like SACLoss
-            params = self.qvalue_network_params.detach()
-            cast = _autocast_dtype(first.device, self.actor_critic_dtype, next(iter(params.values(True, True))).dtype)
-            call = self._loop_qnetworkN0 if self.actor_critic_call == "loop" else self._vmap_qnetworkN0
-            td_q = tensordict.select(*self.qvalue_network.in_keys, strict=False).expand(n, *tensordict.shape)
-            for key, value in actions.items():
-                td_q.set(key, value)
-            with torch.autocast(first.device.type, dtype=cast or torch.bfloat16, enabled=cast is not None):
-                td_q = call(td_q, params)
-            return td_q.get(self.tensor_keys.state_action_value).min(0)[0].squeeze(-1).to(first.dtype)
+            return self._evaluate_min_q(tensordict, actions)
         need_grad = torch.is_grad_enabled() and any(a.requires_grad for a in actions.values())
         values, grads = [], {key: [] for key in actions}
         for start in range(0, n, per_chunk):
