@@ -34,7 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from torchrl_atq.recipes.config import RESUMABLE_CHANGES, flatten_config
+from torchrl_atq.recipes.config import RESUMABLE_CHANGES, flatten_config, key_in
+from torchrl_atq.recipes.run_state import find_run_dirs
 from torchrl_atq.recipes.logging import read_scalars, scalar_file_name
 
 #: config keys that never separate groups: the seed (aggregated) and what does not change training
@@ -43,15 +44,10 @@ METHOD_KEY = "estimator.kind"
 
 
 def find_runs(paths: list[str]) -> list[Path]:
-    runs = []
-    for p in paths:
-        p = Path(p)
-        if not p.exists():
-            raise SystemExit(f"plot.py: {str(p)!r} does not exist.")
-        candidates = [p] if (p / "config.yaml").is_file() else [c.parent for c in sorted(p.rglob("config.yaml"))]
-        for c in candidates:
-            if (c / "logs" / "scalars").is_dir() and c not in runs:
-                runs.append(c)
+    try:
+        runs = find_run_dirs(paths, lambda run: (run / "logs" / "scalars").is_dir())
+    except FileNotFoundError as err:
+        raise SystemExit(f"plot.py: {err}") from None
     if not runs:
         raise SystemExit(
             f"plot.py: no run directories under {paths} (a run holds config.yaml and logs/scalars/*.csv)."
@@ -59,10 +55,8 @@ def find_runs(paths: list[str]) -> list[Path]:
     return runs
 
 
-
-
 def _is_setting(key: str) -> bool:
-    return not any(key == k or key.startswith(k + ".") for k in NOT_SETTINGS)
+    return not key_in(key, NOT_SETTINGS)
 
 
 def load_run(run: Path) -> dict:

@@ -56,7 +56,8 @@ from pathlib import Path
 
 import numpy as np
 
-from torchrl_atq.recipes.config import flatten_config
+from torchrl_atq.recipes.config import flatten_config, key_in
+from torchrl_atq.recipes.run_state import find_run_dirs
 
 #: the columns of cpu_study.csv, in order
 COLUMNS = ("env", "estimator", "arm", "seed", "frames", "updates", "final_eval_return", "auc_eval_return",
@@ -65,7 +66,9 @@ COLUMNS = ("env", "estimator", "arm", "seed", "frames", "updates", "final_eval_r
 #: config keys that may differ between the arms of one study: the arm itself, the seed, and what does
 #: not change what is trained (where the run writes, how it is shown)
 FREE_KEYS = ("estimator", "seed", "resume", "device", "num_threads", "progress_bar", "logger", "checkpoint",
-             "hydra", "replay_buffer.scratch_dir")
+             "hydra", "replay_buffer.scratch_dir",
+             # the preset's bookkeeping of the QMC arm's level (the arm's real setting is estimator.base_level)
+             "study")
 ONLINE_SCRIPT = "sota_scripts/atq_sac_online.py"
 
 
@@ -94,16 +97,10 @@ def find_runs(paths) -> list[Path]:
     """Run directories (``config.yaml`` beside a ``checkpoints/`` folder or an ``evaluations.jsonl``)
     under ``paths``; Hydra's ``.hydra/`` copies are skipped. Refuses a path that does not exist or
     holds no run."""
-    runs = []
-    for p in map(Path, paths):
-        if not p.exists():
-            raise StudyError(f"{str(p)!r} does not exist (give run directories or the sweep directory).")
-        found = [p] if (p / "config.yaml").is_file() else [c.parent for c in sorted(p.rglob("config.yaml"))]
-        for run in found:
-            if ".hydra" in run.parts or ".resume" in run.parts or run in runs:
-                continue
-            if (run / "checkpoints").is_dir() or (run / "evaluations.jsonl").is_file():
-                runs.append(run)
+    try:
+        runs = find_run_dirs(paths, lambda run: (run / "checkpoints").is_dir() or (run / "evaluations.jsonl").is_file())
+    except FileNotFoundError as err:
+        raise StudyError(str(err)) from None
     if not runs:
         raise StudyError(f"no run directories under {[str(p) for p in paths]}: a run of "
                          f"{ONLINE_SCRIPT} holds config.yaml, checkpoints/ and evaluations.jsonl.")
@@ -195,13 +192,11 @@ def load_run(run: Path) -> dict:
         "eval_returns": returns,
         "points": [(s, v) for s, v in scalars.get("train_num_points", []) if s <= step],
         "base_levels": [(s, v) for s, v in scalars.get("train_base_level", []) if s <= step],
-        "settings": {k: v for k, v in flat.items() if not _is_free(k)},
+        "settings": {k: v for k, v in flat.items() if not key_in(k, FREE_KEYS)},
         "estimator_settings": {k: v for k, v in flat.items() if k.startswith("estimator.")},
     }
 
 
-def _is_free(key: str) -> bool:
-    return any(key == k or key.startswith(k + ".") for k in FREE_KEYS)
 
 
 def check_runs(runs: list[dict]) -> dict[str, list[dict]]:

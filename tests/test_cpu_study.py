@@ -299,3 +299,16 @@ def test_presets_move_b_inside_the_returns_reached_and_match_qmc_to_atq(preset, 
     n_qmc = 2 ** cfgs["qmc"]["estimator"]["base_level"]
     assert min(points) <= n_qmc <= max(points)  # the QMC arm's default sits inside ATQ's range
     assert abs(math.log2(n_qmc) - math.log2(np.mean(points))) <= 0.5 + 1e-9  # ATQ's mean, rounded in log2
+
+
+def test_matched_qmc_arm_from_a_second_sweep_is_accepted(study, tmp_path):
+    """The two-step flow of the presets: sac/atq at the preset's study.qmc_base_level, then qmc with
+    another study.qmc_base_level; that bookkeeping key is not a training setting."""
+    sac = _run(tmp_path, "sac0", kind="sac", base_level=0)
+    atq = _run(tmp_path, "atq0")
+    qmc = _run(tmp_path, "qmc0", kind="qmc", base_level=3)
+    for run, level in ((sac, 4), (atq, 4), (qmc, 3)):
+        cfg = yaml.safe_load((run / "config.yaml").read_text())
+        cfg["study"] = {"qmc_base_level": level, "base_level_of": {"qmc": level}}
+        (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    assert sorted(study.check_runs(_load(study, sac, atq, qmc))) == ["atq", "qmc8", "sac"]

@@ -195,3 +195,19 @@ def test_cuda_actor_term_chunked_and_bf16():
             assert err.max() <= 1e-4  # float32 on another device: rounding only
         else:
             assert (err <= 1.05 * value_bound + 1e-4).all()
+
+
+def test_a_callers_autocast_reaches_the_actor_term_as_in_sacloss():
+    """actor_critic_dtype=None opens no autocast context of its own: under a caller's
+    torch.autocast the critics run autocast in the actor term, as SACLoss's actor term does."""
+    batch = make_batch((16,))
+    seen = []
+    for estimator, chunk_rows in (("sac", "auto"), ("qmc", None), ("qmc", 100)):
+        loss = _loss(actor_chunk_rows=chunk_rows)
+        loss.sampler.estimator = estimator
+        handle = loss.qvalue_network.register_forward_pre_hook(
+            lambda *_: seen.append((estimator, torch.is_autocast_enabled("cpu"))))
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            loss.actor_loss(batch)
+        handle.remove()
+    assert seen and all(enabled for _, enabled in seen), seen

@@ -141,3 +141,15 @@ def test_every_script_trains_through_the_one_update_step():
     assert not offenders, f"build optimizers through torchrl_atq.recipes.update.SACUpdate instead: {offenders}"
     for script in ("sota_scripts/atq_sac_online.py", "sota_scripts/atq_sac_offline.py"):
         assert "SACUpdate(" in (ROOT / script).read_text(), script
+
+
+def test_a_resume_cannot_change_the_actor_term_precision():
+    """loss.actor_critic_dtype changes what is trained, so it is part of the resume check; how the
+    critics are called and chunked is not (same values)."""
+    from torchrl_atq.recipes.config import resume_metadata
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("online", overrides=["loss.actor_critic_dtype=bfloat16", "loss.actor_chunk_rows=1024"])
+    meta = resume_metadata(cfg, {"obs_dim": 3, "action_dim": 1})
+    assert meta["loss.actor_critic_dtype"] == "bfloat16"
+    assert "loss.actor_chunk_rows" not in meta and "loss.actor_critic_call" not in meta

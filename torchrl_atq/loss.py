@@ -1,6 +1,8 @@
 """ATQSACLoss: TorchRL's SACLoss with a shared-point (ATQ / QMC / MC) policy-gradient estimator."""
 from __future__ import annotations
 
+import contextlib
+
 import torch
 import torch.distributions as D
 import torch.utils.checkpoint
@@ -545,7 +547,8 @@ class ATQSACLoss(SACLoss):
         td_q = tensordict.select(*self.qvalue_network.in_keys, strict=False).expand(first.shape[0], *tensordict.shape)
         for key, value in actions.items():
             td_q.set(key, value)
-        with torch.autocast(first.device.type, dtype=cast or torch.bfloat16, enabled=cast is not None):
+        # None: no autocast context at all, so a caller's own autocast applies as it does in SACLoss
+        with torch.autocast(first.device.type, dtype=cast) if cast is not None else contextlib.nullcontext():
             td_q = call(td_q, params)
         return td_q.get(self.tensor_keys.state_action_value).min(0)[0].squeeze(-1).to(first.dtype)
 

@@ -38,6 +38,7 @@ __all__ = [
     "check_online_config",
     "check_run_config",
     "flatten_config",
+    "key_in",
     "resolve_device",
 ]
 
@@ -353,9 +354,23 @@ RESUMABLE_CHANGES = (
     "checkpoint",
     "logger",
     "compile",
-    "loss",  # how the critics are called (vmap or loop): same values
+    # how the critics are called and in what chunks: the same values (loss.actor_critic_dtype is
+    # not here: a resume in another precision would change what is trained)
+    "loss.actor_critic_call",
+    "loss.deactivate_vmap",
+    "loss.actor_chunk_rows",
     "replay_buffer.scratch_dir",
 )
+
+
+def key_in(key: str, prefixes) -> bool:
+    """Whether the flat config ``key`` is one of ``prefixes`` or lies under one of them.
+
+    Examples:
+        >>> key_in("eval.episodes", ("eval", "seed")), key_in("evaluation", ("eval",))
+        (True, False)
+    """
+    return any(key == k or key.startswith(k + ".") for k in prefixes)
 
 
 def flatten_config(node: dict, prefix: str = "") -> dict:
@@ -395,6 +410,6 @@ def resume_metadata(cfg, specs: dict | None = None, recipe: str = "online") -> d
     container = OmegaConf.to_container(cfg, resolve=True)
     container.pop("hydra", None)
     for name, value in flatten_config(container).items():
-        if not any(name == k or name.startswith(k + ".") for k in RESUMABLE_CHANGES):
+        if not key_in(name, RESUMABLE_CHANGES):
             flat[name] = value
     return dict(sorted(flat.items(), key=lambda kv: (kv[0] not in ("recipe", "obs_dim", "action_dim"), kv[0])))

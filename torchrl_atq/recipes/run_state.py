@@ -47,7 +47,7 @@ from torchrl_atq.recipes.checkpoint import Checkpointer, CheckpointError, find_c
 from torchrl_atq.recipes.config import resolve_device
 from torchrl_atq.recipes.logging import truncate_csv_logs
 
-__all__ = ["EXIT_INTERRUPTED", "RunState", "prepare_process", "resolve_run_dir", "seed_everything"]
+__all__ = ["EXIT_INTERRUPTED", "RunState", "find_run_dirs", "prepare_process", "resolve_run_dir", "seed_everything"]
 
 #: exit status of a run stopped early with a checkpoint (EX_TEMPFAIL: resumable)
 EXIT_INTERRUPTED = 75
@@ -92,6 +92,33 @@ def resolve_run_dir(resume: str | os.PathLike | None, run_dir: str | os.PathLike
         return Path(run_dir), None
     ckpt = find_checkpoint(resume)
     return (ckpt.parent.parent if ckpt.parent.name == "checkpoints" else ckpt.parent), ckpt
+
+
+def find_run_dirs(paths, is_run) -> list[Path]:
+    """The run directories under ``paths``: each path itself if it holds a ``config.yaml``, else every
+    folder below it that does, kept where ``is_run(folder)`` is true; Hydra's ``.hydra/`` copies and
+    ``.resume`` folders are skipped, duplicates dropped. Raises FileNotFoundError naming a path that
+    does not exist; an empty list means no run was found (the caller says what a run holds).
+
+    Examples:
+        >>> import tempfile
+        >>> root = Path(tempfile.mkdtemp())
+        >>> for name in ("a", "b", "b/.hydra"):
+        ...     (root / name).mkdir(parents=True); _ = (root / name / "config.yaml").write_text("seed: 0")
+        >>> [p.name for p in find_run_dirs([root], lambda p: True)]
+        ['a', 'b']
+    """
+    runs: list[Path] = []
+    for p in map(Path, paths):
+        if not p.exists():
+            raise FileNotFoundError(f"{str(p)!r} does not exist (give run directories or a folder that holds them).")
+        found = [p] if (p / "config.yaml").is_file() else [c.parent for c in sorted(p.rglob("config.yaml"))]
+        for run in found:
+            if ".hydra" in run.parts or ".resume" in run.parts or run in runs:
+                continue
+            if is_run(run):
+                runs.append(run)
+    return runs
 
 
 @dataclass
