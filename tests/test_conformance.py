@@ -236,6 +236,14 @@ def test_sacloss_tuple_call_limits_are_sacloss_own():
             sac(**_kwargs_call(sac, td))
 
 
+def _assert_sacloss_keys_plus_diagnostics(case, out_sac, out_atq):
+    """ATQSACLoss's output holds SACLoss's keys, plus the diagnostics where scalars are written."""
+    expected_keys = set(out_sac.keys())
+    if _scalars_in_output(case):
+        expected_keys |= set(ATQSACLoss.DIAGNOSTIC_KEYS)
+    assert set(out_atq.keys()) == expected_keys
+
+
 @pytest.mark.parametrize("name", list(CASES))
 @_in_lp_mode
 def test_sac_estimator_is_identical_to_sacloss(name):
@@ -252,10 +260,7 @@ def test_sac_estimator_is_identical_to_sacloss(name):
     out_sac = sac(td_sac)
     torch.manual_seed(1)
     out_atq = atq(td_atq)
-    expected_keys = set(out_sac.keys())
-    if _scalars_in_output(case):
-        expected_keys |= set(ATQSACLoss.DIAGNOSTIC_KEYS)
-    assert set(out_atq.keys()) == expected_keys
+    _assert_sacloss_keys_plus_diagnostics(case, out_sac, out_atq)
     for key in out_sac.keys():
         a, b = out_sac.get(key), out_atq.get(key)
         assert (torch.equal(a, b) if isinstance(a, torch.Tensor) else a == b), key
@@ -283,10 +288,7 @@ def test_default_estimator_has_sacloss_layout(name):
     atq, _ = _build(case, ATQSACLoss, max_level=4, base_level=2)
     assert atq.estimator == "atq" and atq.out_keys == sac.out_keys
     out_sac, out_atq = sac(td.clone()), atq(td.clone())
-    expected_keys = set(out_sac.keys())
-    if _scalars_in_output(case):
-        expected_keys |= set(ATQSACLoss.DIAGNOSTIC_KEYS)
-    assert set(out_atq.keys()) == expected_keys
+    _assert_sacloss_keys_plus_diagnostics(case, out_sac, out_atq)
     for key in out_sac.keys():
         a, b = out_sac.get(key), out_atq.get(key)
         if isinstance(a, torch.Tensor):
