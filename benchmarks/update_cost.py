@@ -292,10 +292,9 @@ def main_chunk_sweep(args, device, out):
     rows = []
     for n in args.points:
         for dtype in args.dtypes:
-            dt = dtype
             configs = {}
             for c in args.chunk_sweep:
-                loss = atq_loss(actor, qvalue, args.critics[0], n, dt, chunk_rows=c or None)
+                loss = atq_loss(actor, qvalue, args.critics[0], n, dtype, chunk_rows=c or None)
                 configs[c] = recipe_step(loss, batch)
             res = time_rounds(configs, args.rounds, args.warmup)
             for c, (med, mn, _) in res.items():
@@ -310,9 +309,8 @@ def memory_probe(n, dtype, chunk_rows, critics, batch_size):
     torch.manual_seed(0)
     batch = make_batch(batch_size, torch.device("cpu"))
     actor, qvalue = make_modules("cpu")
-    dt = dtype
-    small = recipe_step(atq_loss(actor, qvalue, critics, 1, dt, chunk_rows), batch)
-    big = recipe_step(atq_loss(actor, qvalue, critics, n, dt, chunk_rows), batch)
+    small = recipe_step(atq_loss(actor, qvalue, critics, 1, dtype, chunk_rows), batch)
+    big = recipe_step(atq_loss(actor, qvalue, critics, n, dtype, chunk_rows), batch)
     for _ in range(3):
         small()
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
