@@ -11,8 +11,14 @@
 #
 # Reduced from the paper (about 3 CPU-hours for this task at the earlier Hopper runs' speed, up to 9 on a
 # heavily loaded machine: docs/RESULTS.md, section 5):
-# 64x64 networks (paper 256x256), batch 128 (256), 50k frames (1M), M=5 (10), alpha_lr 1e-3 (3e-4: too
-# slow for 45k updates, measured in the quickstart), 5k random frames. The same for every arm.
+# 64x64 networks (paper 256x256), batch 128 (256), 50k frames (1M), M=5 (10), lr 1e-3 (3e-4), alpha_lr 1e-3
+# (3e-4: too slow for 45k updates, measured in the quickstart), 5k random frames. The same for every arm.
+# lr 1e-3 (Tianshou's MuJoCo SAC setting) because SAC at 3e-4 stays on Hopper's 200-300 plateau at this
+# size: SAC pilots, one seed each (docs/results/pilots/Hopper-v5/, docs/RESULTS.md section 5):
+#   64x64, batch 128, lr 3e-4: 267 at 50k frames, 640 at 100k (17 min per run)
+#   256x256, batch 256, lr 3e-4: 586 at 50k, 1151 at 100k (35 min per run; ATQ/QMC arms unaffordable)
+#   64x64, batch 128, lr 1e-3 (this preset): 1539 and 473 at 50k (seeds 0, 1; 400-950 from 25k frames on;
+#   1004 s and 914 s per run, two at a time on the 2-core machine of 2026-12-17)
 #
 # M and beta. Eq. 11 here is b = min(M-1, floor((M-1) exp(-beta R) + 1/2)) (R_ref = 0: Hopper's returns
 # are >= 0). The paper's Hopper run (Table 2, M=10, beta=0.0003333) reaches R ~ 3300 in 1M frames, where
@@ -60,7 +66,7 @@ replay_buffer:
   size: 100_000
 optim:
   batch_size: 128
-  lr: 3.0e-4
+  lr: 1.0e-3
   alpha_lr: 1.0e-3
 network:
   num_cells: 64
@@ -93,5 +99,5 @@ hydra:
     subdir: ${estimator.kind}_seed${seed}
   sweeper:
     params:
-      estimator: sac,atq,qmc
+      estimator: atq,sac,qmc   # the longest runs first, so two jobs stay busy to the end
       seed: 0,1,2,3,4
