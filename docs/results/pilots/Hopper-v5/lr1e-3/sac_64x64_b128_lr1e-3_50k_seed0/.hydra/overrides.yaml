@@ -1,0 +1,4 @@
+- experiment=cpu_study_hopper
+- estimator=sac
+- seed=0
+- optim.lr=1e-3
