@@ -1,0 +1,3 @@
+- estimator=sac
+- seed=4
+- experiment=cpu_study_hopper
