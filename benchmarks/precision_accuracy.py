@@ -35,8 +35,7 @@ from pathlib import Path
 
 import torch
 
-# run as a script, this file's folder is on sys.path: the sibling benchmark's integrands and reference
-from estimator_accuracy import build_integrand, draw_point_set, reference
+from torchrl_atq.analysis.accuracy import build_integrand, draw_point_set, reference
 
 DTYPES = {"bfloat16": torch.bfloat16, "float16": torch.float16}
 

@@ -4,12 +4,17 @@
 #   python sota_scripts/atq_sac_offline.py dataset=hopper_medium_replay estimator=sac seed=1
 #   python sota_scripts/atq_sac_offline.py dataset=local_halfcheetah_medium dataset.fraction=0.1
 #   python sota_scripts/atq_sac_offline.py -m experiment=data_fraction
+#   python sota_scripts/atq_sac_offline.py algo=cql      # or iql, bc, sac_n: the paper's baselines
+# The algorithm group (conf/algo/*.yaml): atq and sac_n are the SAC-N backbone with the actor term of
+# the estimator group (atq sets estimator=atq, sac_n estimator=sac; any estimator kind can be given),
+# cql / iql / bc are TorchRL's CQLLoss / IQLLoss / BCLoss with their published (CORL) settings.
 # The estimator group is the online recipe's (conf/estimator/*.yaml); it reads env.beta and
 # env.max_level, which here come from the dataset config.
 defaults:
   - dataset: halfcheetah_medium
   - estimator: atq
   - _self_
+  - algo: atq
   - optional experiment: null
 
 seed: 0
@@ -76,9 +81,9 @@ logger:
 
 hydra:
   run:
-    dir: runs/offline/${dataset.name}/${estimator.kind}/frac${dataset.fraction}/seed${seed}/${now:%Y%m%d-%H%M%S}
+    dir: runs/offline/${dataset.name}/${algo.name}-${estimator.kind}/frac${dataset.fraction}/seed${seed}/${now:%Y%m%d-%H%M%S}
   sweep:
     dir: runs/offline/multirun/${now:%Y%m%d-%H%M%S}
-    subdir: ${dataset.name}_${estimator.kind}_frac${dataset.fraction}_seed${seed}_${hydra.job.num}
+    subdir: ${dataset.name}_${algo.name}-${estimator.kind}_frac${dataset.fraction}_seed${seed}_${hydra.job.num}
   job:
     chdir: false

@@ -36,105 +36,15 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_atq.recipes.checkpoint import CheckpointError
 from torchrl_atq.recipes.restore import load_actor, read_recipe_checkpoint
+from torchrl_atq.recipes.rollouts import (
+    collect_episodes,
+    complete_returns,
+    episodes_to_rows,
+    load_buffer_rows,
+    rows_to_episodes,
+)
 from torchrl_atq.recipes.scores import NoReferenceScores, normalized_score, reference_scores
 from torchrl_atq.recipes.writers import write_d4rl_hdf5, write_minari
-
-
-def collect_episodes(env_id: str, steps: int, seed: int, act_fn, num_envs: int = 1) -> list[dict]:
-    """Roll out ``act_fn(obs [K, obs_dim]) -> actions [K, act_dim]`` in ``num_envs`` Gymnasium envs
-    (env ``i`` reset with ``seed + i``) for ``steps`` steps in total.
-
-    The policy is called once per step on the batch of all envs (much cheaper per step than one
-    call per env). Episodes end on termination or the env's time limit and are returned whole, in
-    the order they finished; the episodes still running when ``steps`` is reached come last,
-    their final step marked truncated and ``"cut": True``.
-    """
-    import gymnasium as gym
-
-    num_envs = max(1, min(int(num_envs), int(steps)))
-    envs = [gym.make(env_id) for _ in range(num_envs)]
-
-    def new_episode(first_obs):
-        return {"observations": [first_obs], "actions": [], "rewards": [], "terminations": [], "truncations": []}
-
-    def close(ep, cut):
-        out = {k: np.asarray(v) for k, v in ep.items()}
-        out["cut"] = cut
-        return out
-
-    obs = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
-    for i, env in enumerate(envs):
-        env.action_space.seed(seed + i)
-    current = [new_episode(o) for o in obs]
-    episodes: list[dict] = []
-    taken = 0
-    while taken < steps:
-        active = list(range(min(num_envs, steps - taken)))
-        actions = np.asarray(act_fn(np.stack([obs[i] for i in active])), dtype=np.float32)
-        for j, i in enumerate(active):
-            next_obs, reward, terminated, truncated, _ = envs[i].step(actions[j])
-            ep = current[i]
-            ep["observations"].append(next_obs)
-            ep["actions"].append(actions[j])
-            ep["rewards"].append(float(reward))
-            ep["terminations"].append(bool(terminated))
-            ep["truncations"].append(bool(truncated))
-            taken += 1
-            if terminated or truncated:
-                episodes.append(close(ep, cut=False))
-                obs[i] = envs[i].reset()[0]
-                current[i] = new_episode(obs[i])
-            else:
-                obs[i] = next_obs
-    for ep in current:
-        if ep["actions"]:
-            ep["truncations"][-1] = True
-            episodes.append(close(ep, cut=True))
-    for env in envs:
-        env.close()
-    return episodes
-
-
-def episodes_to_rows(episodes: list[dict]) -> dict[str, np.ndarray]:
-    """D4RL rows (observations, actions, rewards, terminals, timeouts, next_observations)."""
-    return {
-        "observations": np.concatenate([e["observations"][:-1] for e in episodes]),
-        "next_observations": np.concatenate([e["observations"][1:] for e in episodes]),
-        "actions": np.concatenate([e["actions"] for e in episodes]),
-        "rewards": np.concatenate([e["rewards"] for e in episodes]),
-        "terminals": np.concatenate([e["terminations"] for e in episodes]),
-        "timeouts": np.concatenate([e["truncations"] & ~e["terminations"] for e in episodes]),
-    }
-
-
-def rows_to_episodes(rows: dict[str, np.ndarray]) -> list[dict]:
-    """Inverse of :func:`episodes_to_rows` (needs ``next_observations``)."""
-    ends = np.nonzero(rows["terminals"] | rows["timeouts"])[0]
-    if len(ends) == 0 or ends[-1] != len(rows["rewards"]) - 1:
-        ends = np.r_[ends, len(rows["rewards"]) - 1]
-    episodes, start = [], 0
-    for end in ends:
-        sl = slice(start, end + 1)
-        episodes.append(
-            {
-                "observations": np.concatenate([rows["observations"][sl], rows["next_observations"][end : end + 1]]),
-                "actions": rows["actions"][sl],
-                "rewards": rows["rewards"][sl],
-                "terminations": rows["terminals"][sl].astype(bool),
-                "truncations": (
-                    rows["timeouts"][sl] | (np.arange(start, end + 1) == end) & ~rows["terminals"][sl]
-                ).astype(bool),
-            }
-        )
-        start = end + 1
-    return episodes
-
-
-def complete_returns(episodes: list[dict]) -> list[float]:
-    """Returns of the episodes that ended by termination or the time limit (not those cut at the
-    end of the collection; if every episode was cut, of those)."""
-    out = [float(np.sum(e["rewards"])) for e in episodes if not e.get("cut", False)]
-    return out or [float(np.sum(e["rewards"])) for e in episodes]
 
 
 def write_outputs(args, kind: str, env_id: str, rows: dict, episodes: list[dict], extra: dict) -> None:
@@ -222,57 +132,6 @@ def cmd_medium(args) -> None:
     )
 
 
-def load_buffer_rows(path: str | Path) -> dict[str, np.ndarray]:
-    """Rows of a saved replay buffer: a ``ReplayBuffer.dumps`` directory (a recipe checkpoint's
-    ``replay_buffer/``; filled part only, unrolled if the ring buffer wrapped) or a TensorDict
-    memmap directory (``TensorDict.memmap``), in TorchRL's layout (``observation``, ``action``,
-    ``("next", ...)``), in collection order. One environment only: rows from several collector
-    workers would interleave episodes."""
-    path = Path(path)
-    if not path.is_dir():
-        raise FileNotFoundError(
-            f"Replay buffer not found: {path} (expected a directory: a recipe run, a "
-            "checkpoint's replay_buffer/ or a TensorDict memmap)."
-        )
-    if (path / "storage" / "storage_metadata.json").is_file():
-        # ReplayBuffer.dumps (e.g. a checkpoint's replay_buffer/): the storage has the buffer's
-        # capacity; keep its filled length, oldest first when the ring buffer has wrapped
-        length = int(json.loads((path / "storage" / "storage_metadata.json").read_text())["len"])
-        td = TensorDict.load_memmap(path / "storage").reshape(-1)
-        capacity = td.shape[0]
-        td = td[:length]
-        writer = path / "writer" / "metadata.json"
-        if length == capacity and writer.is_file():
-            cursor = int(json.loads(writer.read_text()).get("cursor", 0)) % capacity
-            if cursor:
-                td = torch.cat([td[cursor:], td[:cursor]], 0)
-    else:
-        td = TensorDict.load_memmap(path)
-    if not isinstance(td, TensorDict) and hasattr(td, "to_tensordict"):
-        td = td.to_tensordict()
-    td = td.reshape(-1)
-    for key in ("observation", "action", ("next", "observation"), ("next", "reward"), ("next", "terminated")):
-        if key not in td.keys(True):
-            raise ValueError(
-                f"{path}: replay buffer has no field {key!r} (fields {sorted(map(str, td.keys(True, True)))})."
-            )
-    term = td["next", "terminated"].reshape(-1).numpy().astype(bool)
-    if ("next", "truncated") in td.keys(True):
-        trunc = td["next", "truncated"].reshape(-1).numpy().astype(bool)
-    else:
-        trunc = td["next", "done"].reshape(-1).numpy().astype(bool) & ~term
-    trunc = trunc & ~term
-    trunc[-1] = trunc[-1] or not term[-1]  # the buffer ends part-way through an episode
-    return {
-        "observations": td["observation"].numpy(),
-        "next_observations": td["next", "observation"].numpy(),
-        "actions": td["action"].numpy(),
-        "rewards": td["next", "reward"].reshape(-1).numpy(),
-        "terminals": term,
-        "timeouts": trunc,
-    }
-
-
 def cmd_medium_replay(args) -> None:
     buffer, env_id, extra = Path(args.buffer), args.env, {"buffer": str(args.buffer)}
     try:  # a recipe run / checkpoint (or its replay_buffer/): the env and the policy's counters from it
@@ -342,30 +201,28 @@ def main(argv=None) -> None:
             help="envs stepped side by side, one batched policy call per step (random, medium)",
         )
 
-    p = sub.add_parser("random", help="uniform random actions")
-    common(p)
-    p.add_argument("--steps", type=int, default=100_000)
-    p.set_defaults(func=cmd_random)
+    def mode(name, help, func, env_required=False):
+        p = sub.add_parser(name, help=help)
+        common(p, env_required=env_required)
+        p.set_defaults(func=func)
+        return p
 
-    p = sub.add_parser("medium", help="rollouts of a policy checkpoint")
-    common(p, env_required=False)
-    p.add_argument(
+    mode("random", "uniform random actions", cmd_random, env_required=True).add_argument(
+        "--steps", type=int, default=100_000
+    )
+    medium = mode("medium", "rollouts of a policy checkpoint", cmd_medium)
+    medium.add_argument(
         "--policy",
         required=True,
         help="a run of sota_scripts/atq_sac_online.py (its latest checkpoint) or one checkpoints/step_N",
     )
-    p.add_argument("--steps", type=int, default=100_000)
-    p.add_argument("--deterministic", action="store_true", help="tanh(loc) actions instead of sampled ones")
-    p.set_defaults(func=cmd_medium)
-
-    p = sub.add_parser("medium-replay", help="a run's replay buffer")
-    common(p, env_required=False)
-    p.add_argument(
+    medium.add_argument("--steps", type=int, default=100_000)
+    medium.add_argument("--deterministic", action="store_true", help="tanh(loc) actions instead of sampled ones")
+    mode("medium-replay", "a run's replay buffer", cmd_medium_replay).add_argument(
         "--buffer",
         required=True,
         help="a recipe run / checkpoint (its replay_buffer/), or a TensorDict memmap directory (with --env)",
     )
-    p.set_defaults(func=cmd_medium_replay)
 
     args = parser.parse_args(argv)
     if getattr(args, "steps", 1) < 1:

@@ -23,6 +23,8 @@ import numpy as np
 import pytest
 import yaml
 
+from torchrl_atq.analysis import study as study_lib
+
 ROOT = Path(__file__).resolve().parents[1]
 TINY = [
     "seed=0,1",
@@ -51,7 +53,13 @@ REQUIRED = {
 
 @pytest.fixture(scope="module")
 def study():
-    spec = importlib.util.spec_from_file_location("study", ROOT / "sota_scripts" / "study.py")
+    return study_lib
+
+
+@pytest.fixture(scope="module")
+def study_cli():
+    """The command line, sota_scripts/study.py (a thin parser over torchrl_atq.analysis.study)."""
+    spec = importlib.util.spec_from_file_location("study_cli", ROOT / "sota_scripts" / "study.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -385,10 +393,10 @@ def test_a_finished_record_alone_is_read_like_its_checkpoint(study, tmp_path):
         study.load_run(record / "atq0")
 
 
-def test_command_line_prints_the_refusal_and_exits_2(study, tmp_path, capsys):
-    assert study.main(["aggregate", str(tmp_path / "nope"), "--out", str(tmp_path / "out")]) == 2
+def test_command_line_prints_the_refusal_and_exits_2(study_cli, tmp_path, capsys):
+    assert study_cli.main(["aggregate", str(tmp_path / "nope"), "--out", str(tmp_path / "out")]) == 2
     assert "study.py: " in capsys.readouterr().err and not (tmp_path / "out").exists()
-    assert study.main(["resume", str(tmp_path / "nope")]) == 2
+    assert study_cli.main(["resume", str(tmp_path / "nope")]) == 2
     assert "is not a directory" in capsys.readouterr().err
 
 

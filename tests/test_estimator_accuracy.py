@@ -12,6 +12,7 @@ import pytest
 import torch
 from conftest import make_actor, make_batch, make_qvalue
 
+from torchrl_atq.analysis import accuracy
 from torchrl_atq.estimators import (
     ESTIMATORS,
     draw_level,
@@ -45,7 +46,7 @@ def test_block_sums_reproduce_every_library_weight_vector(estimator, decay):
     M = 6
     g = torch.Generator().manual_seed(0)
     h = torch.randn(2**M, 5, generator=g, dtype=torch.float64)
-    blocks = torch.stack([h[sl].sum(0) for sl in acc.block_slices(M)])
+    blocks = torch.stack([h[sl].sum(0) for sl in accuracy.block_slices(M)])
     for b in range(M):
         be = effective_base_level(estimator, b)
         xis = range(1, M - be + 1) if estimator in ("atq", "atq_mc", "stochastic_qmc") else [None]
@@ -53,14 +54,14 @@ def test_block_sums_reproduce_every_library_weight_vector(estimator, decay):
             w = estimator_weights(estimator, M, b, xi=xi, level_decay=decay)
             direct = w @ h[: w.numel()]
             scale = float((w.abs() @ h[: w.numel()].abs()).max())
-            assert torch.allclose(acc.combine(blocks, w), direct, rtol=0, atol=64 * 2**-52 * scale)
+            assert torch.allclose(accuracy.combine(blocks, w), direct, rtol=0, atol=64 * 2**-52 * scale)
 
 
 def test_block_coefficients_reject_other_weights():
     with pytest.raises(ValueError, match="dyadic"):
-        acc.block_coefficients(torch.tensor([0.1, 0.2, 0.3, 0.4], dtype=torch.float64))
+        accuracy.block_coefficients(torch.tensor([0.1, 0.2, 0.3, 0.4], dtype=torch.float64))
     with pytest.raises(ValueError, match="power of two"):
-        acc.block_coefficients(torch.ones(3, dtype=torch.float64))
+        accuracy.block_coefficients(torch.ones(3, dtype=torch.float64))
 
 
 def test_block_gradients_equal_the_losss_own_atq_gradient():
@@ -68,10 +69,13 @@ def test_block_gradients_equal_the_losss_own_atq_gradient():
     torch.manual_seed(0)
     actor, qvalue = make_actor(), make_qvalue()
     loss = ATQSACLoss(
-        actor, qvalue, sampler=acc.FixedPointsSampler(estimator="qmc", max_level=2, base_level=1), num_qvalue_nets=2
+        actor,
+        qvalue,
+        sampler=accuracy.FixedPointsSampler(estimator="qmc", max_level=2, base_level=1),
+        num_qvalue_nets=2,
     )
     states = make_batch((8,)).select("observation")
-    integrand = acc.ActorLossIntegrand("t", loss, states, "test", dim=2, chunk=8)
+    integrand = accuracy.ActorLossIntegrand("t", loss, states, "test", dim=2, chunk=8)
     M, b, seed = 5, 2, 7
     for trial in range(3):
         # the loss's own path: a real sampler (draws xi, then the points, from one generator)
@@ -88,9 +92,9 @@ def test_block_gradients_equal_the_losss_own_atq_gradient():
         noise = scrambled_sobol_normal(2 ** (b + xi), 2, "owen", generator=gen)
         blocks = integrand.block_gradients(noise)
         w = two_level_weights(M, b, xi)
-        via_blocks = acc.combine(blocks, w)
+        via_blocks = accuracy.combine(blocks, w)
         # float32 network: each point's gradient is good to ~eps32 relative; the weights amplify
-        scale = float(acc.block_coefficients(w).abs() @ blocks.norm(dim=1))
+        scale = float(accuracy.block_coefficients(w).abs() @ blocks.norm(dim=1))
         # (measured: at most 0.3 eps32 * scale; allowed: 64)
         assert float((via_blocks - direct).norm()) <= 64 * EPS32 * scale
 
@@ -100,10 +104,10 @@ def test_trained_part_uses_the_online_recipes_checkpoint(online_sac_run):
     checkpoint's weights (recipes.restore.load_loss), evaluated on fixed points."""
     args = acc.parse_args(["--checkpoint", str(online_sac_run), "--rollout-steps", "50", "--states", "4"])
     assert args.env == "InvertedPendulum-v5" and args.parts == ["toy", "random", "trained"]
-    integrand = acc.build_integrand("trained", args, {}, gen_seed=0)
+    integrand = accuracy.build_integrand("trained", args, {}, gen_seed=0)
     saved = torch.load(online_sac_run / "checkpoints" / "step_000000000300" / "state.pt", weights_only=True)["loss"]
     loss = integrand.loss
-    assert isinstance(loss.sampler, acc.FixedPointsSampler)
+    assert isinstance(loss.sampler, accuracy.FixedPointsSampler)
     for prefix, params in (
         ("actor_network_params", loss.actor_network_params),
         ("qvalue_network_params", loss.qvalue_network_params),
@@ -187,8 +191,14 @@ def test_tiny_benchmark_run(tmp_path, online_sac_run):
     # var_h = E||h(X) - I||^2 = 4 sigma^2 d = 200 (weights and p_k from the library); 5 standard errors
     from torchrl_atq.estimators import level_probabilities
 
-    sq = acc.measure(
-        acc.ToyIntegrand(), M, toy_reps, ["iid"], [1.0, 1.5], acc.ToyIntegrand().exact, torch.Generator().manual_seed(5)
+    sq = accuracy.measure(
+        accuracy.ToyIntegrand(),
+        M,
+        toy_reps,
+        ["iid"],
+        [1.0, 1.5],
+        accuracy.ToyIntegrand().exact,
+        torch.Generator().manual_seed(5),
     )
     for decay in (1.0, 1.5):
         for b in range(M):

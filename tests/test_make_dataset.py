@@ -16,6 +16,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl_atq.recipes.checkpoint import CheckpointError
 from torchrl_atq.recipes.readers import load_minari, read_d4rl_hdf5
 from torchrl_atq.recipes.restore import load_actor, read_recipe_checkpoint
+from torchrl_atq.recipes.rollouts import collect_episodes, load_buffer_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -232,24 +233,24 @@ def test_load_buffer_rows_from_a_wrapped_replay_buffer_dump(tmp_path):
     part = TensorDictReplayBuffer(storage=LazyTensorStorage(100), batch_size=4)
     part.extend(rows(0, 30))
     part.dumps(tmp_path / "part")
-    out = make_dataset.load_buffer_rows(tmp_path / "part")
+    out = load_buffer_rows(tmp_path / "part")
     assert out["rewards"].tolist() == list(range(30)) and out["timeouts"][-1]
     wrapped = TensorDictReplayBuffer(storage=LazyTensorStorage(20), batch_size=4)
     wrapped.extend(rows(0, 30))
     wrapped.dumps(tmp_path / "wrapped")
-    out = make_dataset.load_buffer_rows(tmp_path / "wrapped")
+    out = load_buffer_rows(tmp_path / "wrapped")
     assert out["rewards"].tolist() == list(range(10, 30))
     np.testing.assert_array_equal(out["next_observations"][:, 0], np.arange(11, 31))
     with pytest.raises(FileNotFoundError, match="expected a directory"):
-        make_dataset.load_buffer_rows(tmp_path / "buffer.pt")
+        load_buffer_rows(tmp_path / "buffer.pt")
 
 
 def test_collect_episodes_with_several_envs_returns_whole_episodes():
     def act(obs):  # a deterministic policy: the batch must not change what one env does
         return np.clip(obs[:, :1] * 2.0, -3, 3)
 
-    one = make_dataset.collect_episodes("InvertedPendulum-v5", 150, seed=5, act_fn=act, num_envs=1)
-    three = make_dataset.collect_episodes("InvertedPendulum-v5", 150, seed=5, act_fn=act, num_envs=3)
+    one = collect_episodes("InvertedPendulum-v5", 150, seed=5, act_fn=act, num_envs=1)
+    three = collect_episodes("InvertedPendulum-v5", 150, seed=5, act_fn=act, num_envs=3)
     assert sum(len(e["rewards"]) for e in three) == 150
     for e in three:
         assert len(e["observations"]) == len(e["actions"]) + 1

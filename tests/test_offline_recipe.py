@@ -18,6 +18,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
+from torchrl_atq.recipes import factories
 from torchrl_atq.recipes.checkpoint import CheckpointError
 from torchrl_atq.recipes.config import ConfigError
 from torchrl_atq.recipes.logging import read_scalars
@@ -92,7 +93,7 @@ def test_data_fraction_preset():
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         cfg = compose(config_name="offline", overrides=["experiment=data_fraction"], return_hydra_config=True)
     params = cfg.hydra.sweeper.params
-    assert params["dataset.fraction"] == "0.1,0.3,0.5" and params.estimator == "atq,sac"
+    assert params["dataset.fraction"] == "0.1,0.3,0.5" and params.algo == "atq,sac_n"
     assert cfg.eval.final_episodes == 100
 
 
@@ -138,9 +139,9 @@ def test_actor_critic_call_is_checked_and_passed_to_the_loss(tmp_path, cheetah_f
     with pytest.raises(ConfigError, match="loss.actor_critic_call must be one of 'auto', "):
         offline.train(_cfg("loss.actor_critic_call=fast"), tmp_path / "bad")
     seen = []
-    real = offline.make_atq_loss
+    real = factories.make_atq_loss  # the recipe builds its loss through recipes.factories
     monkeypatch.setattr(
-        offline, "make_atq_loss", lambda *a, **kw: seen.append(kw["actor_critic_call"]) or real(*a, **kw)
+        factories, "make_atq_loss", lambda *a, **kw: seen.append(kw["actor_critic_call"]) or real(*a, **kw)
     )
     offline.train(
         _cfg(

@@ -26,6 +26,7 @@ from torchrl_atq.estimators import ESTIMATORS
 from torchrl_atq.recipes.checkpoint import CheckpointError, read_manifest
 from torchrl_atq.recipes.config import ConfigError, check_online_config
 from torchrl_atq.recipes.logging import read_scalars
+from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED
 from torchrl_atq.scheduler import base_level_for_return
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -233,7 +234,7 @@ def test_sigterm_then_resume_ends_at_total_frames(script, tmp_path):
         if proc.poll() is None:
             proc.kill()
     out = log.read_text()
-    assert rc == script.EXIT_INTERRUPTED, out[-3000:]
+    assert rc == EXIT_INTERRUPTED, out[-3000:]
     assert "Stopped by SIGTERM" in out
     manifest = read_manifest(run_dir)
     stopped_at = manifest["step"]

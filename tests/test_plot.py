@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from torchrl_atq.analysis import curves
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -80,10 +82,10 @@ def test_offline_runs_on_other_data_are_not_seeds_and_their_axis_is_updates(plot
     make_run(tmp_path, "full", offline("atq", 0), one_point)
     make_run(tmp_path, "tenth", offline("atq", 0, fraction=0.1), one_point)
     make_run(tmp_path, "replay", offline("atq", 0, dataset="hc-medium-replay"), one_point)
-    runs = [plot.load_run(r) for r in plot.find_runs([str(tmp_path)])]
-    groups = plot.group_runs(runs)
+    runs = curves.load_runs([str(tmp_path)])
+    groups = curves.group_runs(runs)
     assert sorted(len(v) for v in groups.values()) == [1, 1, 1]
-    panels = plot.plot_metric(groups, "eval/normalized_score", tmp_path / "r.png", "score", "score")
+    panels = curves.plot_metric(groups, "eval/normalized_score", tmp_path / "r.png", "score", "score")
     assert [p["xlabel"] for p in panels] == ["updates"]
     labels = [label for label, _ in panels[0]["curves"]]
     assert "atq dataset.fraction=0.1, dataset.name=hc-medium (1 seeds)" in labels
@@ -94,8 +96,8 @@ def test_offline_runs_on_other_data_are_not_seeds_and_their_axis_is_updates(plot
 def test_online_and_offline_runs_get_their_own_panels(plot, tmp_path):
     make_run(tmp_path, "on", online("atq", 0), {"eval_return": [(500, 1.0), (1000, 2.0)]})
     make_run(tmp_path, "off", offline("atq", 0), {"eval_return": [(50, 1.0), (100, 2.0)]})
-    runs = [plot.load_run(r) for r in plot.find_runs([str(tmp_path)])]
-    panels = plot.plot_metric(plot.group_runs(runs), "eval/return", tmp_path / "r.png", "return", "return")
+    runs = curves.load_runs([str(tmp_path)])
+    panels = curves.plot_metric(curves.group_runs(runs), "eval/return", tmp_path / "r.png", "return", "return")
     assert sorted((p["title"].split(":")[0], p["xlabel"]) for p in panels) == [
         ("HalfCheetah-v5", "updates"),
         ("Pendulum-v1", "frames"),

@@ -7,14 +7,13 @@ probability below ~1e-6 per check; the seeds are fixed, so the outcome is determ
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import pathlib
-import sys
 
 import pytest
 import torch
 
+from torchrl_atq.analysis import toy
 from torchrl_atq.estimators import (
     expected_evaluated_points,
     expected_sample_size,
@@ -24,17 +23,6 @@ from torchrl_atq.estimators import (
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 Z = 5.0  # standard errors allowed
-
-
-def _load_toy():
-    spec = importlib.util.spec_from_file_location("toy_script", ROOT / "sota_scripts" / "toy.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-toy = _load_toy()
 
 
 def _cfg(tmp_path, *overrides):

@@ -147,8 +147,10 @@ def test_every_script_trains_through_the_one_update_step():
             continue
         offenders.append(rel)
     assert not offenders, f"build optimizers through torchrl_atq.recipes.update.SACUpdate instead: {offenders}"
+    # the recipes build their update step with recipes.factories.make_update, which is SACUpdate
+    assert "SACUpdate(" in (ROOT / "torchrl_atq" / "recipes" / "factories.py").read_text()
     for script in ("sota_scripts/atq_sac_online.py", "sota_scripts/atq_sac_offline.py"):
-        assert "SACUpdate(" in (ROOT / script).read_text(), script
+        assert "make_update(cfg, loss)" in (ROOT / script).read_text(), script
 
 
 def test_a_resume_cannot_change_the_actor_term_precision():

@@ -196,8 +196,9 @@ def reparameterize_leaves_at(
         >>> from tensordict import TensorDict
         >>> from tensordict.nn import CompositeDistribution
         >>> from torchrl.modules import IndependentNormal, TanhNormal
-        >>> params = TensorDict({"steer": {"loc": torch.zeros(5, 1), "scale": torch.ones(5, 1)},
-        ...                      "gas": {"loc": torch.zeros(5, 2), "scale": torch.ones(5, 2)}}, [5])
+        >>> params = TensorDict(batch_size=[5])  # a 1-d TanhNormal leaf and a 2-d Normal leaf
+        >>> params["steer"] = {"loc": torch.zeros(5, 1), "scale": torch.ones(5, 1)}
+        >>> params["gas"] = {"loc": torch.zeros(5, 2), "scale": torch.ones(5, 2)}
         >>> dist = CompositeDistribution(params, {"steer": TanhNormal, "gas": IndependentNormal})
         >>> actions, log_prob = reparameterize_leaves_at(dist, torch.randn(4, 3), batch_ndim=1)
         >>> {key: tuple(a.shape) for key, a in actions.items()}, log_prob.shape

@@ -9,5 +9,5 @@ hydra:
   sweeper:
     params:
       dataset.fraction: 0.1,0.3,0.5
-      estimator: atq,sac
+      algo: atq,sac_n
       seed: 0,1,2

@@ -2,6 +2,12 @@
 
 One job per module:
 
+* :mod:`~torchrl_atq.recipes.factories`: the pieces of a run built from its config (models, loss,
+  scheduler, update step, replay buffer, collector, logger), as TorchRL's sota ``utils.py`` do.
+* :mod:`~torchrl_atq.recipes.run_context`: a run's directory and files (config, checkpoints and
+  resume, logger, evaluations, summary, the closing message).
+* :mod:`~torchrl_atq.recipes.baselines`: the offline baselines through TorchRL's CQLLoss, IQLLoss
+  and BCLoss (``algo=cql|iql|bc``).
 * :mod:`~torchrl_atq.recipes.config`: validation of the Hydra configs, before anything is built.
 * :mod:`~torchrl_atq.recipes.envs`: Gymnasium MuJoCo envs with the recipe's transforms.
 * :mod:`~torchrl_atq.recipes.models`: SAC actor / critic factories and the ATQ loss factory.
@@ -17,7 +23,8 @@ One job per module:
   :mod:`~torchrl_atq.recipes.readers` (D4RL-format HDF5, Minari, D4RL through TorchRL),
   :mod:`~torchrl_atq.recipes.scores` (D4RL reference returns, normalized scores),
   :mod:`~torchrl_atq.recipes.replay` (episode fractions, the replay buffer),
-  :mod:`~torchrl_atq.recipes.writers` (HDF5 and Minari writers for ``make_dataset.py``) and
+  :mod:`~torchrl_atq.recipes.writers` (HDF5 and Minari writers for ``make_dataset.py``),
+  :mod:`~torchrl_atq.recipes.rollouts` (policy rollouts and replay-buffer rows for those files) and
   :mod:`~torchrl_atq.recipes.offline` (the offline config: checks, the dataset it names).
 
 The core modules (``torchrl_atq.qmc`` ... ``torchrl_atq.loss``) never import from here.

@@ -288,6 +288,29 @@ def resolve_device(device: Any):
     return dev
 
 
+def check_optim_config(opt, c: Checker, required: Iterable[str] = ()) -> None:
+    """The ``optim`` keys both recipes share: batch size, gamma, Polyak, the initial alpha, and the
+    per-group learning rates and gradient clipping where set (null: the shared ``lr`` / no clipping),
+    or always for the keys in ``required``."""
+    c.integer("optim.batch_size", opt.batch_size, 1)
+    c.number("optim.gamma", opt.gamma, low=0.0, high=1.0, low_open=True)
+    c.number("optim.target_update_polyak", opt.target_update_polyak, low=0.0, high=1.0, high_open=True)
+    c.number("optim.alpha_init", opt.alpha_init, low=0.0, low_open=True)
+    for key in ("actor_lr", "critic_lr", "alpha_lr", "max_grad_norm"):
+        if opt.get(key) is not None or key in required:
+            c.number(f"optim.{key}", opt.get(key), low=0.0, low_open=True)
+
+
+def check_schedule_config(cfg, c: Checker, unit: str) -> None:
+    """The evaluation, checkpoint and log intervals (in the recipe's ``unit``: frames online, updates
+    offline; 0 means never for evaluations and checkpoints), evaluation episodes and checkpoints kept."""
+    c.integer(f"eval.interval_{unit}", cfg.eval[f"interval_{unit}"], 0)
+    c.integer("eval.episodes", cfg.eval.episodes, 1)
+    c.integer(f"checkpoint.interval_{unit}", cfg.checkpoint[f"interval_{unit}"], 0)
+    c.integer("checkpoint.keep", cfg.checkpoint.keep, 1)
+    c.integer(f"logger.log_interval_{unit}", cfg.logger[f"log_interval_{unit}"], 1)
+
+
 def check_online_config(cfg) -> None:
     """Check every value of the online recipe's config (``conf/online.yaml``); raise one
     :class:`ConfigError` listing all problems."""
@@ -318,23 +341,10 @@ def check_online_config(cfg) -> None:
     c.number("optim.lr", opt.lr, low=0.0, low_open=True)
     c.number("optim.weight_decay", opt.weight_decay, low=0.0)
     c.number("optim.adam_eps", opt.adam_eps, low=0.0, low_open=True)
-    c.integer("optim.batch_size", opt.batch_size, 1)
     c.number("optim.utd_ratio", opt.utd_ratio, low=0.0, low_open=True)
-    c.number("optim.gamma", opt.gamma, low=0.0, high=1.0, low_open=True)
-    c.number("optim.target_update_polyak", opt.target_update_polyak, low=0.0, high=1.0, high_open=True)
-    c.number("optim.alpha_init", opt.alpha_init, low=0.0, low_open=True)
-    if opt.alpha_lr is not None:
-        c.number("optim.alpha_lr", opt.alpha_lr, low=0.0, low_open=True)
-    if opt.max_grad_norm is not None:
-        c.number("optim.max_grad_norm", opt.max_grad_norm, low=0.0, low_open=True)
-
+    check_optim_config(opt, c)
     check_network_config(cfg.network, c)
-
-    c.integer("eval.interval_frames", cfg.eval.interval_frames, 0)
-    c.integer("eval.episodes", cfg.eval.episodes, 1)
-    c.integer("checkpoint.interval_frames", cfg.checkpoint.interval_frames, 0)
-    c.integer("checkpoint.keep", cfg.checkpoint.keep, 1)
-    c.integer("logger.log_interval_frames", cfg.logger.log_interval_frames, 1)
+    check_schedule_config(cfg, c, unit="frames")
 
     comp = cfg.compile
     if comp.cudagraphs and cfg.estimator.kind in TWO_LEVEL_ESTIMATORS:

@@ -21,6 +21,7 @@ from pathlib import Path
 from torchrl.record.loggers import Logger, get_logger
 
 __all__ = [
+    "LOGGED_LOSS_KEYS",
     "make_logger",
     "log_metrics",
     "close_logger",
@@ -30,6 +31,12 @@ __all__ = [
     "MetricAverager",
     "scalar_file_name",
 ]
+
+
+#: the loss outputs the recipes average into their training log (``train/<key>``); a key a loss does
+#: not output is skipped. ``xi`` is the two-level estimators' stochastic level; the online recipe logs
+#: the base level from the sampler itself (not for SAC), the offline one adds ``"base_level"`` here
+LOGGED_LOSS_KEYS = ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy", "num_points", "xi")
 
 
 def scalar_file_name(name: str) -> str:

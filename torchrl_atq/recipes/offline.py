@@ -13,20 +13,38 @@ Examples:
 
 from __future__ import annotations
 
+import hashlib
+
+from torchrl_atq.recipes.baselines import OFFLINE_ALGOS, SAC_N_ALGOS
 from torchrl_atq.recipes.config import (
     ADAPTIVE,
     Checker,
     ConfigError,
     check_estimator_config,
     check_network_config,
+    check_optim_config,
     check_run_config,
+    check_schedule_config,
     resolve_device,
+    resume_metadata,
 )
 from torchrl_atq.recipes.readers import SOURCES, load_dataset
 from torchrl_atq.recipes.replay import select_fraction
+from torchrl_atq.recipes.scores import reference_scores
 from torchrl_atq.recipes.transitions import OfflineDataset
 
-__all__ = ["SOURCES", "FEEDS", "check_dataset_config", "check_offline_config", "dataset_from_config", "ConfigError"]
+__all__ = [
+    "SOURCES",
+    "FEEDS",
+    "ConfigError",
+    "check_algo_config",
+    "check_dataset_config",
+    "check_offline_config",
+    "dataset_fingerprint",
+    "dataset_from_config",
+    "offline_resume_metadata",
+    "reference_scores_from_config",
+]
 
 #: what the adaptive base level (eq. 11) is fed offline: the latest evaluation return, or the mean
 #: episode return of the dataset (a fixed b for the whole run)
@@ -57,34 +75,48 @@ def check_dataset_config(ds, c: Checker) -> None:
             c.fail(f"dataset.ref_max_score ({hi}) must be larger than dataset.ref_min_score ({lo}).")
 
 
+def check_algo_config(cfg, c: Checker) -> None:
+    """``algo`` (``conf/algo/*.yaml``): a known algorithm with valid settings. CQL, IQL and BC train
+    TorchRL's losses, whose actor terms are their own: they refuse any estimator but ``sac``."""
+    algo = cfg.get("algo")
+    if algo is None:
+        c.fail(f"algo is missing: choose one of {', '.join(OFFLINE_ALGOS)} (algo=<name>, conf/algo/).")
+        return
+    if not c.choice("algo.name", algo.get("name"), OFFLINE_ALGOS) or algo.name in SAC_N_ALGOS:
+        return
+    if cfg.estimator.kind != "sac":
+        c.fail(
+            f"algo={algo.name} trains TorchRL's {algo.name.upper()} loss with its own actor term; "
+            f"estimator.kind must be 'sac' (the algo's default), got {cfg.estimator.kind!r}. The ATQ actor "
+            "term is offered for the SAC-N backbone (algo=atq)."
+        )
+    if algo.name == "cql":
+        c.number("algo.min_q_weight", algo.min_q_weight, low=0.0)
+        c.number("algo.temperature", algo.temperature, low=0.0, low_open=True)
+        c.integer("algo.num_random", algo.num_random, 1)
+        c.number("algo.lagrange_thresh", algo.lagrange_thresh)
+    elif algo.name == "iql":
+        c.number("algo.temperature", algo.temperature, low=0.0, low_open=True)
+        c.number("algo.expectile", algo.expectile, low=0.0, high=1.0, low_open=True, high_open=True)
+        c.integer("algo.num_qvalue_nets", algo.num_qvalue_nets, 1)
+
+
 def check_offline_config(cfg) -> None:
     """Check every value of ``conf/offline.yaml``; raise one :class:`ConfigError` listing all problems."""
     c = Checker()
     check_run_config(cfg, c)
     check_dataset_config(cfg.dataset, c)
     check_estimator_config(cfg.estimator, c)
+    check_algo_config(cfg, c)
     c.choice("scheduler.feed", cfg.scheduler.feed, FEEDS)
 
     opt = cfg.optim
     c.integer("optim.num_updates", opt.num_updates, 1)
-    c.integer("optim.batch_size", opt.batch_size, 1)
-    for key in ("actor_lr", "critic_lr", "alpha_lr"):
-        c.number(f"optim.{key}", opt[key], low=0.0, low_open=True)
-    c.number("optim.gamma", opt.gamma, low=0.0, high=1.0, low_open=True)
-    c.number("optim.target_update_polyak", opt.target_update_polyak, low=0.0, high=1.0, high_open=True)
-    c.number("optim.alpha_init", opt.alpha_init, low=0.0, low_open=True)
-    if opt.max_grad_norm is not None:
-        c.number("optim.max_grad_norm", opt.max_grad_norm, low=0.0, low_open=True)
-
+    check_optim_config(opt, c, required=("actor_lr", "critic_lr", "alpha_lr"))  # no shared lr offline
     check_network_config(cfg.network, c)
-
-    c.integer("eval.interval_updates", cfg.eval.interval_updates, 0)
-    c.integer("eval.episodes", cfg.eval.episodes, 1)
+    check_schedule_config(cfg, c, unit="updates")
     c.integer("eval.final_episodes", cfg.eval.final_episodes, 1)
     c.integer("eval.max_steps", cfg.eval.max_steps, 1)
-    c.integer("checkpoint.interval_updates", cfg.checkpoint.interval_updates, 0)
-    c.integer("checkpoint.keep", cfg.checkpoint.keep, 1)
-    c.integer("logger.log_interval_updates", cfg.logger.log_interval_updates, 1)
     if cfg.estimator.base_level == ADAPTIVE and cfg.scheduler.feed == "eval" and cfg.eval.interval_updates == 0:
         c.fail(
             "scheduler.feed='eval' needs evaluations during training: set eval.interval_updates > 0 "
@@ -112,3 +144,35 @@ def dataset_from_config(
     )
     fraction_seed = ds.get("fraction_seed")
     return select_fraction(dataset, float(ds.fraction), int(seed if fraction_seed is None else fraction_seed))
+
+
+def dataset_fingerprint(dataset: OfflineDataset) -> str:
+    """A short hash of the transitions' rewards, done flags and episode ids (the resume check)."""
+    h = hashlib.sha256()
+    for key in (("next", "reward"), ("next", "terminated"), "episode"):
+        h.update(dataset.data[key].contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def offline_resume_metadata(cfg, specs: dict, dataset: OfflineDataset) -> dict:
+    """The settings an offline checkpoint records and a resume must share: every setting except
+    those of ``RESUMABLE_CHANGES``, ``optim.num_updates`` (a run may be extended) and where the
+    dataset lives; the data itself by its size and :func:`dataset_fingerprint`."""
+    metadata = resume_metadata(cfg, specs, recipe="offline")
+    for key in ("optim.num_updates", "dataset.path", "dataset.root", "dataset.download"):
+        metadata.pop(key, None)
+    metadata.update({"dataset.transitions": len(dataset), "dataset.fingerprint": dataset_fingerprint(dataset)})
+    return metadata
+
+
+def reference_scores_from_config(ds, dataset: OfflineDataset) -> tuple[float, float, str]:
+    """``(ref_min, ref_max, origin)`` normalizing the scores of the config's dataset: the config's
+    overrides, else the file's metadata, else D4RL's table for the env family its names give
+    (:func:`~torchrl_atq.recipes.scores.reference_scores`)."""
+    return reference_scores(
+        *(ds.get(k) for k in ("name", "dataset_id", "path")),
+        dataset.name,
+        metadata=dataset.metadata,
+        ref_min_score=ds.get("ref_min_score"),
+        ref_max_score=ds.get("ref_max_score"),
+    )

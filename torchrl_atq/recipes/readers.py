@@ -359,14 +359,8 @@ def load_minari(
     }
     if spec is not None:
         metadata["env_id"] = spec.id
-    check_sizes(
-        name,
-        int(data["observation"].shape[-1]),
-        int(data["action"].shape[-1]),
-        expected_obs_dim,
-        expected_action_dim,
-        env_id,
-    )
+    obs_dim, act_dim = int(data["observation"].shape[-1]), int(data["action"].shape[-1])
+    check_sizes(name, obs_dim, act_dim, expected_obs_dim, expected_action_dim, env_id)
     return OfflineDataset(data, "minari", name, metadata)
 
 
@@ -455,14 +449,8 @@ def load_d4rl(
             "'Making datasets without internet')."
         ) from None
     data = _clean_torchrl_d4rl(rb[:], name)
-    check_sizes(
-        name,
-        int(data["observation"].shape[-1]),
-        int(data["action"].shape[-1]),
-        expected_obs_dim,
-        expected_action_dim,
-        env_id,
-    )
+    obs_dim, act_dim = int(data["observation"].shape[-1]), int(data["action"].shape[-1])
+    check_sizes(name, obs_dim, act_dim, expected_obs_dim, expected_action_dim, env_id)
     family = env_family(dataset_id)
     metadata: dict[str, Any] = {"dataset_id": dataset_id}
     if family in D4RL_ENV_IDS:

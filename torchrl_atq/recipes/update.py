@@ -4,13 +4,16 @@ The online and offline recipes, the dataset maker and the benchmarks all train t
 :class:`SACUpdate`, so a training detail (zeroing, clipping, optimizer grouping, precision,
 compile) is changed in one place. What it does per call:
 
-1. ``loss(batch)`` (an :class:`~torchrl_atq.loss.ATQSACLoss`, or any SACLoss-like loss whose
-   outputs named ``loss_*`` are summed);
+1. ``loss(batch)`` (an :class:`~torchrl_atq.loss.ATQSACLoss`, or a TorchRL loss of the family:
+   ``SACLoss``, ``CQLLoss``, ``IQLLoss``, ``BCLoss``), whose outputs named ``loss_*`` (or those of
+   ``loss_keys``) are summed;
 2. gradients zeroed (``set_to_none``), one backward of the summed losses;
 3. optional gradient-norm clipping, the actor's and the critics' parameters clipped separately;
-4. one Adam step over three parameter groups (actor, critics, log-alpha) with their own learning
-   rates: a single optimizer, measured faster than three (``benchmarks/update_cost.py``);
-5. the soft (Polyak) update of the target critics (TorchRL's :class:`~torchrl.objectives.SoftUpdate`).
+4. one Adam step over the parameter groups the loss has (actor, critics, state-value network,
+   learned temperatures: ``log_alpha``, CQL's ``log_alpha_prime``) with their own learning rates:
+   a single optimizer, measured faster than three (``benchmarks/update_cost.py``);
+5. the soft (Polyak) update of the target networks, where the loss has any (TorchRL's
+   :class:`~torchrl.objectives.SoftUpdate`; behaviour cloning has none).
 
 Examples:
     >>> import torch
@@ -34,6 +37,8 @@ Examples:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from tensordict import TensorDictBase
 from torchrl.objectives import SoftUpdate
@@ -49,8 +54,9 @@ class SACUpdate:
     """One SAC / ATQ-SAC gradient update: forward, backward, clipping, Adam, soft target update.
 
     Args:
-        loss: the loss module (``ATQSACLoss`` or ``SACLoss``); its outputs named ``loss_*`` are
-            summed and differentiated once.
+        loss: the loss module (``ATQSACLoss``, or TorchRL's ``SACLoss``, ``CQLLoss``, ``IQLLoss``,
+            ``BCLoss``); its outputs named ``loss_*`` (or ``loss_keys``) are summed and
+            differentiated once.
 
     Keyword Args:
         lr (float): learning rate of the actor and the critics (default 3e-4).
@@ -67,11 +73,13 @@ class SACUpdate:
             CPU), ``"foreach"`` or ``"for_loop"``. Same values up to rounding.
         compile (bool): ``torch.compile`` the update (default False; see docs/RESULTS.md for
             what it costs and saves on the CPU). compile_mode (str, optional): its ``mode``.
+        loss_keys (sequence of str, optional): the outputs to sum (default: every ``loss_*``); e.g.
+            CQL's without ``loss_actor_bc``, the behaviour-cloning warm-up term of CQLLoss.
 
     Attributes:
         optimizer (torch.optim.Adam): the single optimizer (groups ``actor``, ``critic``,
-            ``alpha``, in this order); checkpoint it with :meth:`state_dict`.
-        target_updater (SoftUpdate): the target-network updater.
+            ``value``, ``alpha``, in this order, those the loss has); checkpoint it with :meth:`state_dict`.
+        target_updater (SoftUpdate or None): the target-network updater (None without targets).
         num_updates (int): updates done by this object (not checkpointed: the run state counts).
     """
 
@@ -90,6 +98,7 @@ class SACUpdate:
         adam: str = "fused",
         compile: bool = False,
         compile_mode: str | None = None,
+        loss_keys: Sequence[str] | None = None,
     ) -> None:
         if adam not in ADAM_IMPLEMENTATIONS:
             raise ValueError(f"adam must be one of {', '.join(map(repr, ADAM_IMPLEMENTATIONS))}, got {adam!r}.")
@@ -99,41 +108,48 @@ class SACUpdate:
         if max_grad_norm is not None and not max_grad_norm > 0:
             raise ValueError(f"max_grad_norm must be None or > 0, got {max_grad_norm!r}.")
         self.loss = loss
+        self.loss_keys = None if loss_keys is None else tuple(loss_keys)
         self.max_grad_norm = max_grad_norm
         self.actor_params = list(loss.actor_network_params.values(True, True))
-        self.critic_params = list(loss.qvalue_network_params.values(True, True))
-        groups = [
-            {"params": self.actor_params, "lr": actor_lr or lr, "weight_decay": weight_decay, "name": "actor"},
-            {"params": self.critic_params, "lr": critic_lr or lr, "weight_decay": weight_decay, "name": "critic"},
-            {"params": [loss.log_alpha], "lr": alpha_lr or lr, "weight_decay": 0.0, "name": "alpha"},
+        critic = getattr(loss, "qvalue_network_params", None)
+        self.critic_params = [] if critic is None else list(critic.values(True, True))
+        value = getattr(loss, "value_network_params", None)  # SAC v1's and IQL's state-value network
+        value_params = [] if value is None else list(value.values(True, True))
+        # the temperatures that are learned (CQL's fixed_alpha keeps log_alpha as a buffer)
+        alphas = [p for p in (getattr(loss, "log_alpha", None), getattr(loss, "log_alpha_prime", None)) if _learned(p)]
+        candidates = [
+            ("actor", self.actor_params, actor_lr or lr, weight_decay),
+            ("critic", self.critic_params, critic_lr or lr, weight_decay),
+            ("value", value_params, critic_lr or lr, weight_decay),
+            ("alpha", alphas, alpha_lr or lr, 0.0),
         ]
-        value_params = getattr(loss, "value_network_params", None)
-        if value_params is not None:  # SAC v1's state-value network
-            groups.insert(
-                2,
-                {
-                    "params": list(value_params.values(True, True)),
-                    "lr": critic_lr or lr,
-                    "weight_decay": weight_decay,
-                    "name": "value",
-                },
-            )
+        groups = [
+            {"params": params, "lr": group_lr, "weight_decay": decay, "name": name}
+            for name, params, group_lr, decay in candidates
+            if params
+        ]
         impl = {"fused": {"fused": True}, "foreach": {"foreach": True}, "for_loop": {"foreach": False}}[adam]
         self.optimizer = torch.optim.Adam(groups, eps=adam_eps, **impl)
-        self.target_updater = SoftUpdate(loss, eps=target_update_polyak)
+        has_targets = any(name.startswith("target_") and name.endswith("_params") for name, _ in loss.named_children())
+        self.target_updater = SoftUpdate(loss, eps=target_update_polyak) if has_targets else None
         self.num_updates = 0
         self._step = torch.compile(self._eager_step, mode=compile_mode, dynamic=True) if compile else self._eager_step
 
     def _eager_step(self, batch: TensorDictBase) -> TensorDictBase:
         out = self.loss(batch)
-        total = sum(out.get(key) for key in out.keys() if isinstance(key, str) and key.startswith("loss_"))
+        keys = self.loss_keys
+        if keys is None:
+            keys = [key for key in out.keys() if isinstance(key, str) and key.startswith("loss_")]
+        total = sum(out.get(key) for key in keys if out.get(key, None) is not None)
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         if self.max_grad_norm is not None:
             torch.nn.utils.clip_grad_norm_(self.actor_params, self.max_grad_norm)
-            torch.nn.utils.clip_grad_norm_(self.critic_params, self.max_grad_norm)
+            if self.critic_params:
+                torch.nn.utils.clip_grad_norm_(self.critic_params, self.max_grad_norm)
         self.optimizer.step()
-        self.target_updater.step()
+        if self.target_updater is not None:
+            self.target_updater.step()
         return out.detach()
 
     def __call__(self, batch: TensorDictBase) -> TensorDictBase:
@@ -147,3 +163,8 @@ class SACUpdate:
 
     def load_state_dict(self, state: dict) -> None:
         self.optimizer.load_state_dict(state["optimizer"])
+
+
+def _learned(param) -> bool:
+    """Whether ``param`` is a trained parameter (not ``None``, not a buffer)."""
+    return isinstance(param, torch.nn.Parameter) and param.requires_grad

@@ -1,0 +1,847 @@
+"""The CPU-scale evidence study: SAC vs ATQ vs matched plain QMC, read from its run directories.
+
+What ``python sota_scripts/study.py`` does (its docstring has the commands): :func:`aggregate` reads
+finished runs (:func:`load_run`), checks that they form a study (:func:`check_runs`), computes the
+rliable statistics (:func:`aggregates`: IQM and probability of improvement with bootstrap CIs,
+performance profiles, curves; :func:`power_table`: the seeds a t-test would need) and writes the CSV,
+``summary.md``, ``aggregates.json`` and the figures; :func:`save_records` copies a finished run's small
+files for git; :func:`resume_commands` prints what finishes a stopped sweep.
+
+Examples:
+    >>> _arm({"kind": "qmc", "base_level": 5}), _arm({"kind": "atq", "base_level": "adaptive"})
+    ('qmc32', 'atq')
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import re
+import shlex
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from torchrl_atq.analysis.runs import BOOKKEEPING_KEYS, AnalysisError, read_run, settings_of
+from torchrl_atq.analysis.runs import find_runs as _find_run_dirs
+
+__all__ = [
+    "COLUMNS",
+    "STUDY_FREE_KEYS",
+    "StudyError",
+    "aggregate",
+    "aggregates",
+    "check_runs",
+    "find_runs",
+    "load_run",
+    "power_table",
+    "resume_commands",
+    "save_records",
+    "summary_markdown",
+    "write_csv",
+]
+
+#: the columns of cpu_study.csv, in order
+COLUMNS = (
+    "env",
+    "estimator",
+    "arm",
+    "seed",
+    "frames",
+    "updates",
+    "final_eval_return",
+    "auc_eval_return",
+    "best_eval_return",
+    "num_evals",
+    "mean_points_per_update",
+    "wall_s",
+    "max_level",
+    "beta",
+    "base_level",
+    "run_dir",
+)
+#: config keys that may differ between the arms of one study: the arm itself (``estimator``) and
+#: the bookkeeping (:data:`~torchrl_atq.analysis.runs.BOOKKEEPING_KEYS`)
+STUDY_FREE_KEYS = ("estimator", *BOOKKEEPING_KEYS)
+ONLINE_SCRIPT = "sota_scripts/atq_sac_online.py"
+
+
+class StudyError(AnalysisError):
+    """A refusal of ``study.py``: the message says what is wrong and what is accepted (exit status 2).
+
+    Examples:
+        >>> err = StudyError("only one arm (atq) in 5 runs")
+        >>> str(err), err.code
+        ('only one arm (atq) in 5 runs', 2)
+    """
+
+    def __init__(self, message: str, prog: str = "study.py") -> None:
+        super().__init__(message, prog=prog)
+
+
+# ---------------------------------------------------------------------------------------- reading
+
+
+def find_runs(paths) -> list[Path]:
+    """Run directories (``config.yaml`` beside ``checkpoints/``, ``evaluations.jsonl`` or
+    ``summary.json``) under ``paths``; Hydra's ``.hydra/`` copies are skipped. Refuses a path that does
+    not exist or holds no run."""
+    return _find_run_dirs(
+        paths, require=("checkpoints", "evaluations.jsonl", "summary.json"), prog="study.py", error=StudyError
+    )
+
+
+def _arm(est: dict) -> str:
+    kind, b = est.get("kind"), est.get("base_level")
+    if kind == "sac":
+        return "sac"
+    if b == "adaptive":
+        return str(kind)
+    if kind in ("qmc", "mc"):
+        return f"{kind}{2 ** int(b)}"
+    return f"{kind}-b{b}"
+
+
+def _last_at_or_before(series, step):
+    rows = [v for s, v in series if s <= step]
+    return rows[-1] if rows else None
+
+
+#: the small files of a run that are its record (what ``study.py records`` copies and git keeps): the
+#: settings, the summary (final counters and wall time), the evaluations and the CSV scalars
+RECORD_FILES = ("config.yaml", "summary.json", "evaluations.jsonl", ".hydra/overrides.yaml")
+
+
+def _checkpoint_frames(run: Path) -> int | None:
+    """Frames of the run's latest checkpoint, ``None`` without a readable one."""
+    from torchrl_atq.recipes.checkpoint import CheckpointError, read_manifest
+
+    try:
+        return int(read_manifest(run)["counters"]["frames"])
+    except (CheckpointError, KeyError):
+        return None
+
+
+def _finished_record(record: dict, total_frames: int):
+    """``(counters, evaluations)`` from a finished run's ``summary.json`` and ``evaluations.jsonl``
+    (``record`` is :func:`~torchrl_atq.analysis.runs.read_run`'s), or ``None`` if the run has no finished
+    summary, or a checkpoint at other frames than the summary's (a run rewound or continued since: then
+    its latest checkpoint counts)."""
+    run, summary = record["dir"], record["summary"]
+    if summary is None or not summary.get("finished") or int(summary.get("frames", 0)) < total_frames:
+        return None
+    if not (run / "evaluations.jsonl").is_file():
+        raise StudyError(
+            f"run {str(run)!r} has a finished summary.json but no evaluations.jsonl: copy the "
+            f"whole record ({', '.join(RECORD_FILES)}, logs/scalars/*.csv)."
+        )
+    evals = record["evaluations"]
+    evals = [e for e in evals if "return" in e and "frames" in e and int(e["frames"]) <= int(summary["frames"])]
+    counters = {
+        "frames": int(summary["frames"]),
+        "updates": int(summary["updates"]),
+        "elapsed_s": float(summary["elapsed_s"]),
+    }
+    if (run / "checkpoints").is_dir() and _checkpoint_frames(run) not in (None, counters["frames"]):
+        return None
+    return counters, evals
+
+
+def load_run(run: Path) -> dict:
+    """One run's identity, settings, evaluation history and counters (see the module docstring).
+
+    A finished run is read from its record (``summary.json``, ``evaluations.jsonl``, the CSV logs), so
+    a copy of those files alone (``study.py records``) aggregates to the same numbers; an unfinished run
+    is read from its latest checkpoint and refused."""
+    from torchrl_atq.recipes.checkpoint import CheckpointError, read_manifest
+
+    run = Path(run)
+    if not (run / "config.yaml").is_file():
+        raise StudyError(f"{str(run)!r} has no config.yaml: not a run directory of {ONLINE_SCRIPT}.")
+    rec = read_run(run)
+    cfg = rec["cfg"]
+    if "collector" not in cfg or "estimator" not in cfg or "env" not in cfg:
+        raise StudyError(
+            f"{str(run / 'config.yaml')!r} is not an online-recipe config (no collector / "
+            f"estimator / env section): the study reads runs of {ONLINE_SCRIPT}."
+        )
+    total = int(cfg["collector"]["total_frames"])
+    record = _finished_record(rec, total)
+    if record is not None:  # a finished run's own record (also all that a committed copy holds)
+        counters, evals = record
+    else:
+        try:
+            manifest = read_manifest(run)
+        except CheckpointError as err:
+            raise StudyError(
+                f"run {str(run)!r} has neither a finished summary.json nor a readable checkpoint "
+                f"({err}); the study reads the final counters and evaluations from one of them. "
+                "Rerun or resume that run."
+            ) from None
+        counters = manifest.get("counters", {})
+        if counters.get("version") != 1 or counters.get("unit") != "frames":
+            raise StudyError(
+                f"run {str(run)!r}: its checkpoint's counters {sorted(counters)} are not an online "
+                "run state of version 1 (written by an older recipe?); rerun it with this code."
+            )
+        if int(counters["frames"]) < total:
+            raise StudyError(
+                f"run {str(run)!r} is unfinished: its latest checkpoint is at {counters['frames']} of "
+                f"collector.total_frames={total} frames. Continue it first (python sota_scripts/study.py resume "
+                f"<sweep dir> prints the command), or leave it out."
+            )
+        evals = [e for e in counters.get("evaluations", []) if "return" in e and "frames" in e]
+    if len(evals) < 2:
+        raise StudyError(
+            f"run {str(run)!r} has {len(evals)} evaluation(s); the area under "
+            "the return curve needs at least 2 (eval.interval_frames > 0)."
+        )
+    frames = np.array([float(e["frames"]) for e in evals])
+    returns = np.array([float(e["return"]) for e in evals])
+    if not np.all(np.isfinite(returns)):
+        raise StudyError(f"run {str(run)!r} has non-finite evaluation returns: {returns.tolist()}.")
+    area = np.trapezoid if hasattr(np, "trapezoid") else np.trapz
+    scalars = rec["scalars"]
+    step = int(counters["frames"])
+    cum, upd = scalars.get("train_cum_points", []), scalars.get("train_updates", [])
+    c, u = _last_at_or_before(cum, step), _last_at_or_before(upd, step)
+    if c is None or not u:
+        raise StudyError(
+            f"run {str(run)!r} logged no train/cum_points and train/updates up to frame {step} "
+            "(logs/scalars/*.csv; logger.backend must be csv)."
+        )
+    est = cfg["estimator"]
+    flat = rec["config"]
+    return {
+        "dir": run,
+        "env": str(cfg["env"]["name"]),
+        "estimator": str(est["kind"]),
+        "arm": _arm(est),
+        "seed": int(cfg["seed"]),
+        "frames": step,
+        "updates": int(counters["updates"]),
+        "final_eval_return": float(returns[-1]),
+        "auc_eval_return": float(area(returns, frames) / (frames[-1] - frames[0])),
+        "best_eval_return": float(returns.max()),
+        "num_evals": len(evals),
+        "mean_points_per_update": float(c) / float(u),
+        "wall_s": float(counters["elapsed_s"]),
+        "max_level": est.get("max_level"),
+        "beta": est.get("beta"),
+        "base_level": est.get("base_level"),
+        "eval_frames": frames,
+        "eval_returns": returns,
+        "points": [(s, v) for s, v in scalars.get("train_num_points", []) if s <= step],
+        "base_levels": [(s, v) for s, v in scalars.get("train_base_level", []) if s <= step],
+        "alphas": [(s, v) for s, v in scalars.get("train_alpha", []) if s <= step],
+        "entropies": [(s, v) for s, v in scalars.get("train_entropy", []) if s <= step],
+        "settings": settings_of(flat, STUDY_FREE_KEYS),
+        "estimator_settings": {k: v for k, v in flat.items() if k.startswith("estimator.")},
+    }
+
+
+def check_runs(runs: list[dict]) -> dict[str, list[dict]]:
+    """``{arm: runs sorted by seed}``; refuses mixed envs, duplicate seeds, arms that differ in more
+    than the estimator, an arm whose runs differ in estimator settings, and fewer than two arms."""
+    envs = sorted({r["env"] for r in runs})
+    if len(envs) > 1:
+        per = {e: [str(r["dir"]) for r in runs if r["env"] == e][:3] for e in envs}
+        raise StudyError(
+            f"runs of {len(envs)} environments ({', '.join(envs)}): aggregate one task per call "
+            f"(the bootstrap and the profiles are per task). Runs, e.g.: {per}."
+        )
+    arms = defaultdict(list)
+    for r in runs:
+        arms[r["arm"]].append(r)
+    for arm, members in arms.items():
+        seeds = defaultdict(list)
+        for r in members:
+            seeds[r["seed"]].append(str(r["dir"]))
+        dup = {s: d for s, d in seeds.items() if len(d) > 1}
+        if dup:
+            raise StudyError(
+                f"arm {arm!r} has several runs with the same seed: {dup}. Each seed counts once: pass one run per seed."
+            )
+        ref = members[0]
+        for r in members[1:]:
+            diff = sorted(
+                k
+                for k in set(ref["estimator_settings"]) | set(r["estimator_settings"])
+                if ref["estimator_settings"].get(k) != r["estimator_settings"].get(k)
+            )
+            if diff:
+                raise StudyError(
+                    f"runs of arm {arm!r} differ in {', '.join(diff)}: {ref['dir']} and {r['dir']}. "
+                    "One arm is one estimator setting."
+                )
+        members.sort(key=lambda r: r["seed"])
+    ref = runs[0]
+    for r in runs[1:]:
+        diff = sorted(
+            k for k in set(ref["settings"]) | set(r["settings"]) if ref["settings"].get(k) != r["settings"].get(k)
+        )
+        if diff:
+            shown = ", ".join(f"{k}: {ref['settings'].get(k)!r} vs {r['settings'].get(k)!r}" for k in diff[:6])
+            raise StudyError(
+                f"the runs differ in more than the estimator ({shown}{', ...' if len(diff) > 6 else ''}) "
+                f": {ref['dir']} and {r['dir']}. Every arm of the study must share networks, batch, "
+                "learning rates, frames and the evaluation schedule."
+            )
+        if not np.array_equal(ref["eval_frames"], r["eval_frames"]):
+            raise StudyError(
+                f"{ref['dir']} and {r['dir']} were evaluated at different frames "
+                f"({ref['eval_frames'].astype(int).tolist()} vs {r['eval_frames'].astype(int).tolist()})."
+            )
+    if len(arms) < 2:
+        raise StudyError(
+            f"only one arm ({', '.join(arms)}) in {len(runs)} runs: a comparison needs at least two "
+            "(the study's arms: sac, atq, qmc<n>)."
+        )
+    return dict(sorted(arms.items(), key=lambda kv: (_ARM_ORDER.get(kv[1][0]["estimator"], 9), kv[0])))
+
+
+_ARM_ORDER = {"sac": 0, "atq": 1, "qmc": 2}
+
+
+# ---------------------------------------------------------------------------------------- statistics
+def _import_rliable():
+    try:
+        from rliable import library as rly
+        from rliable import metrics
+    except ImportError as err:
+        raise StudyError(
+            f"rliable could not be imported ({err}). Install the study extra: pip install "
+            "'torchrl-atq[study]' (rliable; its dependency arch needs pandas<3)."
+        ) from None
+    return rly, metrics
+
+
+def aggregates(arms: dict[str, list[dict]], reps: int, seed: int) -> dict:
+    """rliable's IQM (final, AUC) with 95% CIs per arm, probabilities of improvement of ATQ (else of
+    the first arm) over every other arm, performance profiles and the per-evaluation mean curves."""
+    rly, metrics = _import_rliable()
+    import warnings
+
+    warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)  # arch, via rliable
+
+    def rs():
+        # rliable 1.2's StratifiedBootstrap draws its resamples from numpy's global RNG (np.random.choice)
+        # and ignores the random_state it is given, so the global RNG is seeded too: the same --seed then
+        # gives the same CIs
+        np.random.seed(seed)
+        return np.random.RandomState(seed)
+
+    def iqm(x):
+        return np.array([metrics.aggregate_iqm(x)])
+
+    out = {"reps": reps, "confidence": 0.95, "arms": {}, "improvement": {}, "profiles": {}, "curves": {}}
+    for column in ("final_eval_return", "auc_eval_return"):
+        scores = {a: np.array([[r[column]] for r in runs]) for a, runs in arms.items()}
+        point, ci = rly.get_interval_estimates(scores, iqm, reps=reps, random_state=rs())
+        for a in arms:
+            out["arms"].setdefault(a, {})[column] = {
+                "iqm": float(point[a][0]),
+                "lo": float(ci[a][0, 0]),
+                "hi": float(ci[a][1, 0]),
+                "values": [r[column] for r in arms[a]],
+            }
+    names = list(arms)
+    base = "atq" if "atq" in arms else names[0]
+    for column in ("final_eval_return", "auc_eval_return"):
+        pairs = {
+            f"{base}>{o}": (np.array([[r[column]] for r in arms[base]]), np.array([[r[column]] for r in arms[o]]))
+            for o in names
+            if o != base
+        }
+        point, ci = rly.get_interval_estimates(
+            pairs, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps=reps, random_state=rs()
+        )
+        for k in pairs:
+            out["improvement"].setdefault(k, {})[column] = {
+                "p": float(point[k][0]),
+                "lo": float(ci[k][0, 0]),
+                "hi": float(ci[k][1, 0]),
+            }
+    finals = {a: np.array([[r["final_eval_return"]] for r in runs]) for a, runs in arms.items()}
+    lo = min(float(v.min()) for v in finals.values())
+    hi = max(float(v.max()) for v in finals.values())
+    taus = np.linspace(lo, hi if hi > lo else lo + 1.0, 81)
+    rs()  # the profiles' bootstrap draws from the global RNG as well
+    profiles, profile_cis = rly.create_performance_profile(finals, taus, reps=reps)
+    out["profiles"] = {
+        "tau": taus.tolist(),
+        **{
+            a: {"fraction": profiles[a].tolist(), "lo": profile_cis[a][0].tolist(), "hi": profile_cis[a][1].tolist()}
+            for a in arms
+        },
+    }
+    frames = next(iter(arms.values()))[0]["eval_frames"]
+    curves = {a: np.array([[r["eval_returns"]] for r in runs]) for a, runs in arms.items()}  # runs x 1 x evals
+    point, ci = rly.get_interval_estimates(
+        curves,
+        lambda s: np.array([metrics.aggregate_mean(s[..., j]) for j in range(s.shape[-1])]),
+        reps=reps,
+        random_state=rs(),
+    )
+    out["curves"] = {
+        "frames": frames.tolist(),
+        **{a: {"mean": point[a].tolist(), "lo": ci[a][0].tolist(), "hi": ci[a][1].tolist()} for a in arms},
+    }
+    out["power"] = power_table(arms, base)
+    out["diagnostics"] = {
+        a: {key: _series_summary([r[key] for r in runs]) for key in ("alphas", "entropies")} for a, runs in arms.items()
+    }
+    return out
+
+
+def power_table(arms: dict[str, list[dict]], base: str, power: float = 0.8, alpha: float = 0.05) -> dict:
+    """Per comparison ``base>other`` and column: the measured difference of means, the pooled sd over
+    seeds and the seeds per arm a two-sided t-test would need to detect that difference with
+    ``power`` (:func:`torchrl_atq.analysis.seeds_for_power`; ``None``: no difference or no spread)."""
+    from torchrl_atq.analysis import seeds_for_power
+
+    table = {}
+    for other in arms:
+        if other == base:
+            continue
+        for column in ("final_eval_return", "auc_eval_return"):
+            x = np.array([r[column] for r in arms[base]])
+            y = np.array([r[column] for r in arms[other]])
+            delta = float(x.mean() - y.mean())
+            sd = float(np.sqrt((x.var(ddof=1) + y.var(ddof=1)) / 2)) if min(len(x), len(y)) > 1 else float("nan")
+            seeds = seeds_for_power(delta, sd, power, alpha) if np.isfinite(sd) and sd > 0 else None
+            table.setdefault(f"{base}>{other}", {})[column] = {
+                "delta": delta,
+                "pooled_sd": sd,
+                "effect_size": delta / sd if sd and np.isfinite(sd) else None,
+                "seeds_per_arm": seeds,
+                "power": power,
+                "alpha": alpha,
+            }
+    return table
+
+
+def _series_summary(series: list[list[tuple]]) -> dict:
+    """Mean over runs of the first, the mean and the last logged value of a per-run series."""
+    series = [s for s in series if s]
+    if not series:
+        return {}
+    return {
+        "first": float(np.mean([s[0][1] for s in series])),
+        "mean": float(np.mean([np.mean([v for _, v in s]) for s in series])),
+        "last": float(np.mean([s[-1][1] for s in series])),
+    }
+
+
+def _overlap(a: dict, b: dict) -> bool:
+    return a["lo"] <= b["hi"] and b["lo"] <= a["hi"]
+
+
+def summary_markdown(env: str, arms: dict[str, list[dict]], agg: dict) -> str:
+    lines = [
+        f"# CPU-scale study: {env}",
+        "",
+        f"{sum(len(r) for r in arms.values())} runs; IQM and probability of improvement with "
+        f"95% stratified-bootstrap CIs (rliable, {agg['reps']} resamples, over runs). AUC: mean eval return "
+        "over training (trapezoid over the evaluations / their frame span).",
+        "",
+    ]
+    fewest = min(len(r) for r in arms.values())
+    if fewest < 5:
+        lines += [
+            f"**Only {fewest} seed(s) in the smallest arm: a bootstrap over so few runs cannot be wider than "
+            "their spread, so these CIs understate the uncertainty; the study asks for 5 seeds per arm.**",
+            "",
+        ]
+    lines += [
+        "| arm | seeds | frames | IQM final eval return [95% CI] | IQM AUC eval return [95% CI] | "
+        "mean points / update | wall s per run (mean) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for a, runs in arms.items():
+        f, u = agg["arms"][a]["final_eval_return"], agg["arms"][a]["auc_eval_return"]
+        lines.append(
+            f"| {a} | {', '.join(str(r['seed']) for r in runs)} | {runs[0]['frames']} | {f['iqm']:.1f} "
+            f"[{f['lo']:.1f}, {f['hi']:.1f}] | {u['iqm']:.1f} [{u['lo']:.1f}, {u['hi']:.1f}] | "
+            f"{np.mean([r['mean_points_per_update'] for r in runs]):.2f} | {np.mean([r['wall_s'] for r in runs]):.0f} |"
+        )
+    lines += ["", "| comparison | P(improvement), final [95% CI] | P(improvement), AUC [95% CI] |", "|---|---|---|"]
+    for k, v in agg["improvement"].items():
+        f, u = v["final_eval_return"], v["auc_eval_return"]
+        lines.append(
+            f"| {k.replace('>', ' > ')} | {f['p']:.2f} [{f['lo']:.2f}, {f['hi']:.2f}] | "
+            f"{u['p']:.2f} [{u['lo']:.2f}, {u['hi']:.2f}] |"
+        )
+    lines += ["", "Which differences are inside the CIs:", ""]
+    names = list(arms)
+    for column, label in (("final_eval_return", "final"), ("auc_eval_return", "AUC")):
+        for a, b in itertools.combinations(names, 2):
+            x, y = agg["arms"][a][column], agg["arms"][b][column]
+            if _overlap(x, y):
+                lines.append(
+                    f"- IQM {label}: {a} {x['iqm']:.1f} vs {b} {y['iqm']:.1f}: the 95% CIs overlap "
+                    "(inside the CIs: not distinguishable at these seeds)."
+                )
+            else:
+                hi_arm = a if x["iqm"] > y["iqm"] else b
+                lines.append(
+                    f"- IQM {label}: {a} {x['iqm']:.1f} vs {b} {y['iqm']:.1f}: the 95% CIs are disjoint "
+                    f"({hi_arm} higher)."
+                )
+        for k, v in agg["improvement"].items():
+            p = v[column]
+            verdict = (
+                "its CI contains 0.5: no evidence either way"
+                if p["lo"] <= 0.5 <= p["hi"]
+                else f"its CI excludes 0.5 ({'above' if p['lo'] > 0.5 else 'below'})"
+            )
+            lines.append(
+                f"- P({k.replace('>', ' > ')}), {label}: {p['p']:.2f} [{p['lo']:.2f}, {p['hi']:.2f}], {verdict}."
+            )
+    lines += [
+        "",
+        "Seeds per arm that a two-sided t-test (alpha 0.05, power 0.8) would need to detect the measured "
+        "difference of means at the measured spread (a planning number, not evidence):",
+        "",
+        "| comparison | column | difference of means | pooled sd | effect size | seeds per arm |",
+        "|---|---|---|---|---|---|",
+    ]
+    for k, v in agg["power"].items():
+        for column, label in (("final_eval_return", "final"), ("auc_eval_return", "AUC")):
+            p = v[column]
+            es = "n/a" if p["effect_size"] is None else f"{p['effect_size']:.2f}"
+            n = "n/a" if p["seeds_per_arm"] is None else str(p["seeds_per_arm"])
+            lines.append(
+                f"| {k.replace('>', ' - ')} | {label} | {p['delta']:.1f} | {p['pooled_sd']:.1f} | {es} | {n} |"
+            )
+    lines += [
+        "",
+        "Temperature and policy entropy (mean over seeds of the first, mean and last logged value):",
+        "",
+        "| arm | alpha first / mean / last | entropy first / mean / last |",
+        "|---|---|---|",
+    ]
+    for a in arms:
+        d = agg["diagnostics"][a]
+        cells = [
+            " / ".join(f"{d[key][k]:.3g}" for k in ("first", "mean", "last")) if d[key] else "n/a"
+            for key in ("alphas", "entropies")
+        ]
+        lines.append(f"| {a} | {cells[0]} | {cells[1]} |")
+    lines += [
+        "",
+        "Figures: returns.png (mean eval return, 95% CI bands), points.png (points per update and base "
+        "level over training), diagnostics.png (alpha and entropy over training), wall.png (wall clock per "
+        "arm), profiles.png (performance profiles, final return).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------- figures
+def plot_all(env: str, arms: dict[str, list[dict]], agg: dict, out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    written = []
+    colors = {a: f"C{i}" for i, a in enumerate(arms)}
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    x = np.array(agg["curves"]["frames"])
+    for a in arms:
+        c = agg["curves"][a]
+        ax.plot(x, c["mean"], color=colors[a], label=f"{a} ({len(arms[a])} seeds)")
+        ax.fill_between(x, c["lo"], c["hi"], color=colors[a], alpha=0.2)
+    ax.set(title=f"{env}: eval return (mean, 95% CI)", xlabel="frames", ylabel="eval return")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    written.append(out / "returns.png")
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+
+    def plot_series(ax, key):
+        for a, runs in arms.items():
+            series = [dict(r[key]) for r in runs if r[key]]
+            if not series:
+                continue
+            steps = sorted(set.intersection(*(set(s) for s in series)))
+            y = np.array([[s[t] for t in steps] for s in series])
+            ax.plot(
+                steps,
+                y.mean(0),
+                color=colors[a],
+                label=f"{a} ({len(series)} seeds)",
+                linestyle="--" if runs[0]["base_level"] != "adaptive" else "-",
+            )
+            ax.fill_between(steps, y.min(0), y.max(0), color=colors[a], alpha=0.2)
+
+    def save(fig, axes, name):
+        for ax in axes:
+            ax.grid(alpha=0.3)
+            if ax.lines:
+                ax.legend(fontsize=8)
+        fig.tight_layout()
+        written.append(out / name)
+        fig.savefig(written[-1], dpi=110)
+        plt.close(fig)
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    plot_series(axes[0], "points")
+    plot_series(axes[1], "base_levels")
+    axes[0].set(title=f"{env}: points evaluated per actor update", xlabel="frames", ylabel="points (log2 axis)")
+    axes[0].set_yscale("log", base=2)
+    axes[1].set(title=f"{env}: base level b (eq. 11)", xlabel="frames", ylabel="b")
+    save(fig, axes, "points.png")
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    plot_series(axes[0], "alphas")
+    plot_series(axes[1], "entropies")
+    axes[0].set(title=f"{env}: temperature alpha (mean, min-max band)", xlabel="frames", ylabel="alpha (log axis)")
+    axes[0].set_yscale("log")
+    axes[1].set(title=f"{env}: policy entropy estimate", xlabel="frames", ylabel="entropy")
+    save(fig, axes, "diagnostics.png")
+
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for i, (a, runs) in enumerate(arms.items()):
+        walls = [r["wall_s"] for r in runs]
+        ax.bar(i, np.mean(walls), color=colors[a], alpha=0.6)
+        ax.scatter([i] * len(walls), walls, color="k", s=12, zorder=3)
+    ax.set_xticks(range(len(arms)), list(arms))
+    ax.set(title=f"{env}: wall clock per run (bar: mean; dots: seeds)", ylabel="seconds")
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    written.append(out / "wall.png")
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+
+    from rliable import plot_utils
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    taus = np.array(agg["profiles"]["tau"])
+    plot_utils.plot_performance_profiles(
+        {a: np.array(agg["profiles"][a]["fraction"]) for a in arms},
+        taus,
+        performance_profile_cis={
+            a: (np.array(agg["profiles"][a]["lo"]), np.array(agg["profiles"][a]["hi"])) for a in arms
+        },
+        colors=colors,
+        ax=ax,
+        xlabel=r"final eval return $\tau$",
+        ylabel=r"fraction of runs with return $> \tau$",
+        labelsize="medium",
+        ticklabelsize="small",
+    )
+    ax.legend([plt.Line2D([], [], color=colors[a]) for a in arms], list(arms), fontsize=8)
+    ax.set_title(f"{env}: performance profiles")
+    fig.tight_layout()
+    written.append(out / "profiles.png")
+    fig.savefig(written[-1], dpi=110)
+    plt.close(fig)
+    return written
+
+
+# ---------------------------------------------------------------------------------------- outputs
+def _slug(env: str) -> str:
+    return "".join(ch if ch.isalnum() else "_" for ch in env)
+
+
+def write_csv(path: Path, runs: list[dict], env: str) -> int:
+    """Write this env's rows into ``path``, keeping the rows of other envs already there."""
+    kept = []
+    if path.is_file():
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            if reader.fieldnames is None or not set(COLUMNS) <= set(reader.fieldnames):
+                raise StudyError(
+                    f"{str(path)!r} exists but is not a study CSV (columns {reader.fieldnames}); "
+                    "move it away or pass another --out."
+                )
+            kept = [row for row in reader if row["env"] != env]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        w.writerows(kept)
+        for r in sorted(runs, key=lambda r: (_ARM_ORDER.get(r["estimator"], 9), r["arm"], r["seed"])):
+            w.writerow({c: (str(r["dir"]) if c == "run_dir" else r[c]) for c in COLUMNS})
+    return len(kept) + len(runs)
+
+
+def aggregate(paths, out: Path, reps: int = 2000, seed: int = 0) -> dict:
+    """Read, check, aggregate and write (see the module docstring); returns the aggregates."""
+    if reps < 100:
+        raise StudyError(f"--reps must be >= 100 bootstrap resamples, got {reps}.")
+    runs = [load_run(r) for r in find_runs(paths)]
+    arms = check_runs(runs)
+    env = runs[0]["env"]
+    agg = aggregates(arms, reps, seed)
+    out = Path(out)
+    sub = out / f"cpu_study_{_slug(env)}"
+    sub.mkdir(parents=True, exist_ok=True)
+    n_rows = write_csv(out / "cpu_study.csv", runs, env)
+    (sub / "aggregates.json").write_text(json.dumps({"env": env, **agg}, indent=1))
+    text = summary_markdown(env, arms, agg)
+    (sub / "summary.md").write_text(text)
+    figures = plot_all(env, arms, agg, sub)
+    print(text)
+    print(
+        f"{len(runs)} runs of {env} -> {out / 'cpu_study.csv'} ({n_rows} rows), {sub}/: summary.md, "
+        f"aggregates.json, {', '.join(p.name for p in figures)}"
+    )
+    return {"env": env, **agg, "figures": [str(p) for p in figures]}
+
+
+# ---------------------------------------------------------------------------------------- records
+def _git_commit(path: Path) -> str | None:
+    """The commit checked out where ``path`` lies (with ``-dirty`` for uncommitted changes), or None."""
+    import subprocess
+
+    try:
+        head = subprocess.run(
+            ["git", "-C", str(path), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(path), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("-dirty" if dirty else "")
+
+
+def save_records(sweep: Path, out: Path) -> list[Path]:
+    """Copy the record of every finished run under ``sweep`` (:data:`RECORD_FILES` and
+    ``logs/scalars/*.csv``; never checkpoints or buffers) to ``out/<sweep name>/<run>/``, with the
+    sweep's ``multirun.yaml`` and a ``provenance.json`` (source dir, git commit of the code that ran).
+    Unfinished runs are skipped (named on stderr); copying again refreshes the copies."""
+    import shutil
+
+    sweep, out = Path(sweep), Path(out)
+    if not sweep.is_dir():
+        raise StudyError(f"{str(sweep)!r} is not a directory (give the sweep directory of the study).")
+    dest_root = out / sweep.name
+    copied = []
+    for run in find_runs([sweep]):
+        rec = read_run(run)
+        if _finished_record(rec, int(rec["cfg"]["collector"]["total_frames"])) is None:
+            print(f"study.py records: {run} is not finished yet; skipped", file=sys.stderr)
+            continue
+        dest = dest_root / run.relative_to(sweep)
+        for name in RECORD_FILES:
+            if (run / name).is_file():
+                (dest / name).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(run / name, dest / name)
+        for csv_file in sorted((run / "logs" / "scalars").glob("*.csv")):
+            (dest / "logs" / "scalars").mkdir(parents=True, exist_ok=True)
+            shutil.copy2(csv_file, dest / "logs" / "scalars" / csv_file.name)
+        copied.append(dest)
+    if copied:
+        if (sweep / "multirun.yaml").is_file():
+            shutil.copy2(sweep / "multirun.yaml", dest_root / "multirun.yaml")
+        (dest_root / "provenance.json").write_text(
+            json.dumps({"source": str(sweep.resolve()), "commit": _git_commit(sweep)}, indent=1) + "\n"
+        )
+    return copied
+
+
+# ---------------------------------------------------------------------------------------- resume
+def _sweep_jobs(sweep: Path) -> tuple[list[str], list[dict[str, str]], str]:
+    """What a sweep was to run, from its ``multirun.yaml``: the fixed command-line overrides, one dict
+    of swept values per job (the cartesian product of ``hydra.sweeper.params`` and of the command-line
+    comma lists, the command line winning), and the unresolved ``hydra.sweep.subdir``. Nothing without
+    that file."""
+    from omegaconf import OmegaConf
+
+    path = sweep / "multirun.yaml"
+    if not path.is_file():
+        return [], [], ""
+    hydra = OmegaConf.to_container(OmegaConf.load(path), resolve=False).get("hydra", {})
+    task = [str(o) for o in hydra.get("overrides", {}).get("task", [])]
+    params = {k: str(v) for k, v in (hydra.get("sweeper", {}).get("params") or {}).items()}
+    fixed = []
+    for ov in task:
+        key, _, value = ov.partition("=")
+        if "," in value:
+            params[key] = value
+        else:
+            params.pop(key, None)  # a single value on the command line replaces the preset's sweep
+            fixed.append(ov)
+    sweeps = {}
+    for key, value in params.items():
+        if any(t in value for t in ("range(", "choice(", "interval(", "glob(", "[", "{")):
+            raise StudyError(f"{path}: the sweep {key}={value} is not a plain comma list; resume its jobs by hand.")
+        sweeps[key] = [v.strip() for v in value.split(",")]
+    keys = list(sweeps)
+    jobs = [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(sweeps[k] for k in keys))]
+    return fixed, jobs, str(hydra.get("sweep", {}).get("subdir", ""))
+
+
+def _override_key(overrides) -> str:
+    return json.dumps({o.partition("=")[0]: o.partition("=")[2] for o in overrides}, sort_keys=True)
+
+
+def resume_commands(sweep: Path, python: str = "python") -> list[str]:
+    """Shell commands that finish a sweep: one per unfinished run and per job never started."""
+    from omegaconf import OmegaConf
+
+    sweep = Path(sweep)
+    if not sweep.is_dir():
+        raise StudyError(f"{str(sweep)!r} is not a directory (give the sweep directory of the study).")
+    commands, seen = [], set()
+    for cfg_path in sorted(sweep.rglob("config.yaml")):
+        run = cfg_path.parent
+        if ".hydra" in run.parts or ".resume" in run.parts:
+            continue
+        overrides_file = run / ".hydra" / "overrides.yaml"
+        overrides = [str(o) for o in OmegaConf.load(overrides_file)] if overrides_file.is_file() else []
+        overrides = [o for o in overrides if not o.startswith("resume=")]
+        cfg = OmegaConf.load(cfg_path)
+        seen.add(_override_key(overrides))
+        frames = _checkpoint_frames(run)
+        if frames is None and _finished_record(read_run(run), int(cfg.collector.total_frames)) is not None:
+            continue  # a committed record of a finished run (no checkpoints)
+        if frames is not None and frames >= int(cfg.collector.total_frames):
+            continue
+        if not overrides_file.is_file():
+            raise StudyError(
+                f"run {str(run)!r} is unfinished but has no .hydra/overrides.yaml to rebuild its "
+                "command from; continue it by hand with resume=<run dir> and its settings."
+            )
+        if frames is not None:  # continue from the checkpoint; Hydra's own files of the session go to .resume/
+            extra = [f"resume={run}", f"hydra.run.dir={run}/.resume/" + "${now:%Y%m%d-%H%M%S}"]
+            commands.append(" ".join([python, ONLINE_SCRIPT, *map(shlex.quote, overrides + extra)]))
+        else:  # killed before its first checkpoint: nothing to continue, start it again in a clean dir
+            commands.append(
+                f"rm -rf {shlex.quote(str(run))} && "
+                + " ".join([python, ONLINE_SCRIPT, *map(shlex.quote, overrides + [f"hydra.run.dir={run}"])])
+            )
+    fixed, jobs, subdir = _sweep_jobs(sweep)
+    for job in jobs:
+        overrides = fixed + [f"{k}={v}" for k, v in job.items()]
+        if _override_key(overrides) in seen:
+            continue
+        run_dir = sweep / _format_subdir(subdir, job)  # the dir Hydra's sweep would have given the job
+        commands.append(" ".join([python, ONLINE_SCRIPT, *map(shlex.quote, overrides + [f"hydra.run.dir={run_dir}"])]))
+    return commands
+
+
+def _format_subdir(subdir: str, job: dict) -> str:
+    """The sweep subdir of a job that never ran, from its swept values (``${estimator.kind}`` is the
+    estimator group's choice; a key it does not sweep, e.g. ``${hydra.job.num}``, becomes ``new``)."""
+
+    def value(match):
+        key = match.group(1)
+        if key == "estimator.kind":
+            key = "estimator"
+        if key in job:
+            return job[key]
+        return "new"
+
+    return re.sub(r"\$\{([^}]+)\}", value, subdir)

@@ -1,0 +1,206 @@
+"""Factories that build one piece of a training run each from the recipe's Hydra config.
+
+They play the part of ``utils.py`` in TorchRL's sota-implementations (``make_environment``,
+``make_collector``, ``make_loss_module`` ...): the online and the offline script build their
+models, loss, scheduler, update step and logger through the same functions, so the same config
+key means the same thing in both and a change is made once.
+
+Examples:
+    >>> from omegaconf import OmegaConf
+    >>> cfg = OmegaConf.create({
+    ...     "seed": 0,
+    ...     "estimator": {"kind": "atq", "max_level": 3, "base_level": "adaptive", "scramble": "owen",
+    ...                   "level_decay": 1.0, "beta": 1e-3, "return_reference": 0.0},
+    ...     "network": {"num_cells": 16, "depth": 2, "activation": "relu", "scale_lb": 1e-4,
+    ...                 "num_qvalue_nets": 2},
+    ...     "optim": {"lr": 1e-3, "alpha_init": 1.0, "gamma": 0.99, "target_update_polyak": 0.995},
+    ...     "loss": {"deactivate_vmap": False, "actor_critic_call": "auto", "actor_critic_dtype": None,
+    ...              "actor_chunk_rows": "auto"}})
+    >>> import torch
+    >>> from torchrl.data import Bounded
+    >>> specs = {"obs_dim": 3, "action_spec": Bounded(-torch.ones(2), torch.ones(2), (2,))}
+    >>> actor, qvalue = make_models(cfg, specs)
+    >>> loss = make_loss_module(cfg, actor, qvalue)
+    >>> scheduler = make_scheduler(cfg, loss)
+    >>> update = make_update(cfg, loss)
+    >>> loss.sampler.base_level, scheduler.beta, update.optimizer.param_groups[0]["lr"]
+    (2, 0.001, 0.001)
+"""
+
+from __future__ import annotations
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.envs import EnvCreator
+
+from ..loss import ATQSACLoss
+from ..scheduler import BaseLevelScheduler
+from .baselines import BASELINE_ALGOS, make_baseline_loss, update_loss_keys
+from .config import ADAPTIVE
+from .envs import make_env
+from .logging import make_logger
+from .models import make_atq_loss, make_sac_models
+from .update import SACUpdate
+
+__all__ = [
+    "make_collector",
+    "make_eval_env",
+    "make_loss_module",
+    "make_models",
+    "make_online_replay_buffer",
+    "make_run_logger",
+    "make_scheduler",
+    "make_update",
+    "make_update_step",
+]
+
+
+def make_models(cfg: DictConfig, specs: dict, device: torch.device | str = "cpu"):
+    """``(actor, qvalue)`` for the env described by ``specs`` (:func:`~torchrl_atq.recipes.envs.env_specs`),
+    sized by ``cfg.network`` (:func:`~torchrl_atq.recipes.models.make_sac_models`)."""
+    net = cfg.network
+    return make_sac_models(
+        specs["obs_dim"],
+        specs["action_spec"],
+        num_cells=net.num_cells,
+        depth=net.depth,
+        activation=net.activation,
+        scale_lb=net.scale_lb,
+        device=device,
+    )
+
+
+def make_loss_module(cfg: DictConfig, actor, qvalue, device: torch.device | str = "cpu", *, specs: dict | None = None):
+    """The loss of the run. The SAC family (the online recipe, and the offline ``algo=atq|sac_n``): the
+    :class:`~torchrl_atq.loss.ATQSACLoss` of ``cfg.estimator`` (``kind="sac"`` is TorchRL's SACLoss),
+    with ``cfg.network.num_qvalue_nets`` critics, ``cfg.optim``'s alpha_init and gamma, ``cfg.loss``'s
+    critic-call settings and a sampler stream seeded by ``cfg.seed``; an adaptive base level starts at
+    ``M - 1`` (eq. 11 before any return is known). The offline baselines (``algo=cql|iql|bc``): TorchRL's
+    loss (:func:`~torchrl_atq.recipes.baselines.make_baseline_loss`; IQL needs ``specs`` for its value
+    network)."""
+    algo = cfg.get("algo")
+    if algo is not None and algo.name in BASELINE_ALGOS:
+        obs_dim = None if specs is None else specs["obs_dim"]
+        return make_baseline_loss(cfg, actor, qvalue, obs_dim=obs_dim, device=device)
+    est = cfg.estimator
+    adaptive = est.base_level == ADAPTIVE
+    return make_atq_loss(
+        actor,
+        qvalue,
+        estimator=est.kind,
+        max_level=int(est.max_level),
+        base_level=None if adaptive else int(est.base_level),
+        scramble=est.scramble,
+        level_decay=est.level_decay,
+        num_qvalue_nets=int(cfg.network.num_qvalue_nets),
+        alpha_init=cfg.optim.alpha_init,
+        gamma=cfg.optim.gamma,
+        seed=cfg.seed,
+        deactivate_vmap=cfg.loss.deactivate_vmap,
+        actor_critic_call=cfg.loss.actor_critic_call,
+        actor_critic_dtype=cfg.loss.actor_critic_dtype,
+        actor_chunk_rows=cfg.loss.actor_chunk_rows,
+        device=device,
+    )
+
+
+def make_scheduler(cfg: DictConfig, loss) -> BaseLevelScheduler | None:
+    """eq. 11's :class:`~torchrl_atq.scheduler.BaseLevelScheduler` on ``loss`` when
+    ``estimator.base_level`` is ``adaptive`` (with ``estimator.beta`` and ``return_reference``), else ``None``."""
+    est = cfg.estimator
+    if est.base_level != ADAPTIVE or not isinstance(loss, ATQSACLoss):
+        return None
+    return BaseLevelScheduler(loss, beta=est.beta, return_reference=est.return_reference)
+
+
+def make_update(cfg: DictConfig, loss) -> SACUpdate:
+    """The :class:`~torchrl_atq.recipes.update.SACUpdate` of ``cfg.optim`` (``lr``, or the offline
+    recipe's ``actor_lr`` / ``critic_lr``; ``alpha_lr``, weight decay, Adam's eps, clipping, Polyak)
+    and ``cfg.compile`` where the config has one. Keys a recipe does not have take SACUpdate's defaults.
+    The outputs summed are every ``loss_*`` but for the offline ``algo=cql`` (``update_loss_keys``)."""
+    optim = cfg.optim
+    algo = cfg.get("algo")
+    compile_cfg = cfg.get("compile") or OmegaConf.create({})
+    return SACUpdate(
+        loss,
+        lr=optim.get("lr", 3e-4),
+        actor_lr=optim.get("actor_lr"),
+        critic_lr=optim.get("critic_lr"),
+        alpha_lr=optim.get("alpha_lr"),  # null: the actor's and critics' lr
+        weight_decay=optim.get("weight_decay", 0.0),
+        adam_eps=optim.get("adam_eps", 1e-8),
+        max_grad_norm=optim.get("max_grad_norm"),
+        target_update_polyak=optim.target_update_polyak,
+        compile=bool(compile_cfg.get("compile", False)),
+        compile_mode=compile_cfg.get("compile_mode"),
+        loss_keys=None if algo is None else update_loss_keys(algo.name),
+    )
+
+
+def make_update_step(cfg: DictConfig, update: SACUpdate):
+    """What the online loop calls per update: ``update`` itself, or with ``compile.cudagraphs`` the
+    update captured in a CUDA graph (:class:`tensordict.nn.CudaGraphModule`; fixed shapes only)."""
+    if not cfg.compile.cudagraphs:
+        return update
+    from tensordict.nn import CudaGraphModule
+
+    return CudaGraphModule(update, in_keys=[], out_keys=[], warmup=5)
+
+
+def make_online_replay_buffer(cfg: DictConfig, device: torch.device | str = "cpu") -> TensorDictReplayBuffer:
+    """An empty replay buffer of ``replay_buffer.size`` transitions in RAM (``storage: tensor``) or on
+    disk under ``scratch_dir`` (``memmap``), sampling ``optim.batch_size``. The offline recipe's buffer
+    holds a dataset instead: :func:`~torchrl_atq.recipes.replay.make_replay_buffer`."""
+    rb = cfg.replay_buffer
+    if rb.storage == "memmap":
+        storage = LazyMemmapStorage(rb.size, scratch_dir=rb.scratch_dir, device=device)
+    else:
+        storage = LazyTensorStorage(rb.size, device=device)
+    return TensorDictReplayBuffer(storage=storage, batch_size=cfg.optim.batch_size)
+
+
+def make_collector(cfg: DictConfig, actor, frames_done: int = 0, device: torch.device | str = "cpu"):
+    """A TorchRL collector for the frames still owed after ``frames_done`` (a resumed run), with
+    ``collector.init_random_frames`` of them random; ``num_workers > 1`` gives a MultiSyncCollector
+    with one env process per worker. The envs are seeded by ``seed + frames_done`` (plus 1000 per
+    worker), so a resumed run reseeds them deterministically."""
+    col = cfg.collector
+    env_seed = cfg.seed + frames_done
+
+    def env_maker(seed):
+        return lambda: make_env(cfg.env.name, seed=seed, max_episode_steps=col.max_episode_steps)
+
+    kwargs = dict(
+        frames_per_batch=col.frames_per_batch,
+        total_frames=col.total_frames - frames_done,
+        init_random_frames=max(0, col.init_random_frames - frames_done),
+        device=device,
+        storing_device=device,
+    )
+    if col.num_workers > 1:
+        makers = [EnvCreator(env_maker(env_seed + 1000 * i)) for i in range(col.num_workers)]
+        return MultiSyncCollector(makers, actor, **kwargs)
+    return Collector(env_maker(env_seed)(), actor, **kwargs)
+
+
+def make_eval_env(cfg: DictConfig, frames_done: int = 0):
+    """The online recipe's evaluation env (on the CPU), seeded by ``seed + 10_000 + frames_done``."""
+    return make_env(
+        cfg.env.name, seed=cfg.seed + 10_000 + frames_done, max_episode_steps=cfg.collector.max_episode_steps
+    )
+
+
+def make_run_logger(cfg: DictConfig, run_dir, group: str | None = None):
+    """The TorchRL logger of ``cfg.logger`` writing under ``run_dir/logs`` (``None`` for backend none),
+    with the resolved config attached (wandb)."""
+    return make_logger(
+        cfg.logger.backend,
+        run_dir,
+        exp_name="logs",
+        project=cfg.logger.project,
+        wandb_mode=cfg.logger.wandb_mode,
+        config=OmegaConf.to_container(cfg, resolve=True),
+        group=group,
+    )

@@ -1,0 +1,175 @@
+"""One recipe run's directory and everything written there, for both recipe scripts.
+
+:class:`RunContext` owns the run directory (a resumed run continues in its checkpoint's), the
+:class:`~torchrl_atq.recipes.run_state.RunState` (counters, clock, evaluations), the checkpoints
+(what they hold and the resume from one), ``config.yaml``, the logger, ``evaluations.jsonl``,
+``summary.json`` and the closing message (how to continue a stopped run). A recipe script builds
+its pieces, hands the ones with a state to :meth:`RunContext.restore`, and keeps only its loop.
+
+Examples:
+    >>> import tempfile, torch
+    >>> from omegaconf import OmegaConf
+    >>> cfg = OmegaConf.create({"device": "cpu", "num_threads": None, "seed": 0, "resume": None,
+    ...                         "checkpoint": {"keep": 2},
+    ...                         "logger": {"backend": "none", "project": "p", "wandb_mode": "offline"}})
+    >>> root = tempfile.mkdtemp()
+    >>> net = torch.nn.Linear(1, 1)
+    >>> run = RunContext(cfg, root, unit="updates")
+    >>> run.restore({"net": net}, metadata={}, total=10, total_key="optim.num_updates")
+    >>> run.open_logger()
+    >>> run.state.updates = 4
+    >>> run.record_eval({"return": 1.5})
+    >>> path = run.save_checkpoint()
+    >>> summary = run.finish({"seed": 0}, interrupted=None, checkpoint=path, done="done")
+    done
+    >>> summary["finished"], summary["updates"], path.name
+    (True, 4, 'step_000000000004')
+    >>> resumed = RunContext(OmegaConf.merge(cfg, {"resume": root}), "elsewhere", unit="updates")
+    >>> resumed.restore({"net": net}, metadata={}, total=10, total_key="optim.num_updates")  # doctest: +ELLIPSIS
+    Resumed ... at 4 updates
+    >>> str(resumed.run_dir) == root, resumed.state.evaluations
+    (True, [{'return': 1.5, 'updates': 4}])
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from .checkpoint import Checkpointer
+from .factories import make_run_logger
+from .logging import close_logger, log_metrics
+from .run_state import EXIT_INTERRUPTED, RunState, prepare_process, resolve_run_dir
+
+__all__ = ["RunContext", "exit_if_interrupted"]
+
+
+def exit_if_interrupted(summary: Mapping[str, Any]) -> None:
+    """End the process with :data:`~torchrl_atq.recipes.run_state.EXIT_INTERRUPTED` (75, resumable)
+    when the run of ``summary`` stopped before its end; a recipe's Hydra ``main`` calls it last."""
+    if not summary["finished"]:
+        raise SystemExit(EXIT_INTERRUPTED)
+
+
+class RunContext:
+    """The run directory, run state, checkpoints, logger and summary of one recipe run.
+
+    Creating it prepares the process (:func:`~torchrl_atq.recipes.run_state.prepare_process`: the
+    device, torch's CPU threads, the seeds of torch, NumPy and ``random``) and the run directory.
+
+    Args:
+        cfg: the run's Hydra config (``device``, ``num_threads``, ``seed``, ``resume``,
+            ``checkpoint.keep`` and ``logger.*`` are read here).
+        run_dir: where a new run writes; with ``cfg.resume`` the run continues in the directory
+            of the checkpoint it names instead (:func:`~torchrl_atq.recipes.run_state.resolve_run_dir`).
+        unit: what the run's step counts, ``"frames"`` (online) or ``"updates"`` (offline).
+
+    Attributes:
+        device (torch.device): where the run trains.
+        run_dir (Path), resume_from (Path or None): the directory and the checkpoint resumed from.
+        state (RunState): counters, clock and evaluations (checkpointed).
+        logger: the TorchRL logger once :meth:`open_logger` ran (``None`` for backend none).
+    """
+
+    def __init__(self, cfg: DictConfig, run_dir: str | os.PathLike, *, unit: str) -> None:
+        self.cfg = cfg
+        self.device = prepare_process(cfg.device, cfg.num_threads, cfg.seed)
+        self.run_dir, self.resume_from = resolve_run_dir(cfg.resume, run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.state = RunState(unit=unit)
+        self.logger = None
+        self.checkpointer: Checkpointer | None = None
+        self._objects: dict[str, Any] = {}
+        self._buffers: Mapping[str, Any] | None = None
+
+    @property
+    def resuming(self) -> bool:
+        return self.resume_from is not None
+
+    def restore(
+        self,
+        objects: Mapping[str, Any],
+        *,
+        metadata: Mapping[str, Any],
+        buffers: Mapping[str, Any] | None = None,
+        total: int,
+        total_key: str,
+    ) -> None:
+        """Name what every checkpoint holds (``objects`` with a ``state_dict``; ``None`` values are
+        skipped, ``buffers``: replay buffers) and the settings a resume must share (``metadata``);
+        on a resume, load them and the run state from ``resume_from`` (refused with the reason if the
+        checkpoint does not fit or is already at ``total``, the config value ``total_key``). Then
+        write ``config.yaml``: only once a checkpoint is known to fit, so a refused resume leaves the
+        run's record intact."""
+        self._objects = {name: obj for name, obj in objects.items() if obj is not None}
+        self._buffers = buffers
+        self.checkpointer = Checkpointer(
+            self.run_dir / "checkpoints", metadata=dict(metadata), keep=self.cfg.checkpoint.keep
+        )
+        if self.resuming:
+            self.state.load(
+                self.checkpointer, self.resume_from, self._objects, buffers=buffers, total=total, total_key=total_key
+            )
+            detail = "".join(f", {name} {len(buf)}" for name, buf in (buffers or {}).items())
+            print(f"Resumed {self.resume_from} at {self.state.step} {self.state.unit}{detail}", flush=True)
+        (self.run_dir / "config.yaml").write_text(OmegaConf.to_yaml(self.cfg, resolve=True))
+
+    def open_logger(self, group: str | None = None):
+        """Open the run's logger (:func:`~torchrl_atq.recipes.factories.make_run_logger`); on a resume,
+        first drop the log rows and evaluations a killed run wrote after its checkpoint."""
+        self.logger = make_run_logger(self.cfg, self.run_dir, group=group)
+        if self.resuming:
+            self.state.discard_after_checkpoint(self.run_dir)
+        return self.logger
+
+    def log(self, metrics: Mapping[str, float | None]) -> None:
+        """Log ``metrics`` at the run's current step (``None`` values are skipped)."""
+        log_metrics(self.logger, metrics, self.state.step)
+
+    def record_eval(self, row: Mapping[str, Any], solved_return: float | None = None) -> None:
+        """Add an evaluation row to the run state and to ``evaluations.jsonl``."""
+        self.state.record_eval(row, solved_return=solved_return, path=self.run_dir / "evaluations.jsonl")
+
+    def save_checkpoint(self) -> Path:
+        """Checkpoint the objects, buffers and run state at the current step; returns its path."""
+        return self.state.save(self.checkpointer, self._objects, buffers=self._buffers)
+
+    def finish(
+        self, summary: Mapping[str, Any], *, interrupted: str | None, checkpoint: Path, done: str | None = None
+    ) -> dict:
+        """Complete ``summary`` with the run's status, counters and clock, write ``summary.json``,
+        close the logger and print ``done`` (if given, for a finished run) or how to continue (a run stopped
+        by the signal named ``interrupted``).
+        Returns the summary."""
+        state = self.state
+        counters = {"updates": state.updates}
+        if state.unit == "frames":  # an offline run has no frames, episodes or fractional update credit
+            counters = {"frames": state.frames, **counters, "episodes": state.episodes}
+            counters["update_credit"] = state.update_credit
+        summary = {
+            **summary,
+            "finished": interrupted is None,
+            "interrupted": interrupted,
+            "checkpoint": str(checkpoint),
+            "run_dir": str(self.run_dir),
+            **counters,
+            "best_eval": state.best_eval,
+            "elapsed_s": state.elapsed(),
+            **state.session(),
+        }
+        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+        close_logger(self.logger)
+        if interrupted is not None:
+            print(
+                f"Stopped by {interrupted} at {state.step} {state.unit}; checkpoint {checkpoint}. "
+                f"Continue with: resume={self.run_dir}",
+                flush=True,
+            )
+        elif done is not None:
+            print(done, flush=True)
+        return summary
