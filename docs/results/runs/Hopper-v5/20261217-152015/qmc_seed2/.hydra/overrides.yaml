@@ -1,0 +1,4 @@
+- estimator=qmc
+- seed=2
+- experiment=cpu_study_hopper
+- study.qmc_base_level=4

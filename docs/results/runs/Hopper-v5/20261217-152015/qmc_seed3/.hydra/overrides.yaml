@@ -1,0 +1,4 @@
+- estimator=qmc
+- seed=3
+- experiment=cpu_study_hopper
+- study.qmc_base_level=4

@@ -1,0 +1,4 @@
+- experiment=cpu_study_hopper
+- estimator=qmc
+- study.qmc_base_level=4
+- seed=4
