@@ -1,17 +1,7 @@
 """The toy experiment of the ATQ paper (Sec. 5.1, Fig. 1), through the library's estimators.
 
-The "soft Q-function" is known, ``Q~(a) = -||a - 1||^2 + 50``, the policy is ``a = phi + sigma X``
-with ``X ~ N(0, I_2)`` and ``sigma = 5``, and policy iteration is gradient ascent on
-``J(phi) = E_X[Q~(phi + sigma X)]``, whose maximiser is ``phi = (1, 1)``. Every estimator is a
-weighted sum ``G = sum_i w_i grad_phi Q~(phi + sigma x_i)``: the points and weights come from
-:class:`torchrl_atq.sampler.SobolNormalSampler`, the actions from
-:func:`torchrl_atq.loss.reparameterize_at`, the gradient from autograd. The exact gradient is
-``-2 (phi - 1)``, so each estimate's error is known exactly.
-
-Outputs (under ``out_dir``): ``toy_paths.png`` (the ascent paths over the contour map of Q~),
-``toy_rmse.png`` (the RMSE of the gradient estimates over the iterations), ``toy_summary.csv`` and
-``toy_rmse.csv``; and a printed table: points per iteration (drawn and evaluated, measured and
-expected), RMSE per estimator, distance to the optimum at the end.
+The experiment itself (the known soft Q-function, the estimators, the outputs written under
+``out_dir``) is :mod:`torchrl_atq.analysis.toy`; this is its Hydra command line (``conf/toy.yaml``).
 
 Run::
 
