@@ -36,7 +36,10 @@ __all__ = [
     "aggregates",
     "check_runs",
     "find_runs",
+    "improvement_intervals",
+    "iqm_intervals",
     "load_run",
+    "mean_curve_intervals",
     "power_table",
     "resume_commands",
     "save_records",
@@ -67,6 +70,7 @@ COLUMNS = (
 #: the bookkeeping (:data:`~torchrl_atq.analysis.runs.BOOKKEEPING_KEYS`)
 STUDY_FREE_KEYS = ("estimator", *BOOKKEEPING_KEYS)
 ONLINE_SCRIPT = "sota_scripts/atq_sac_online.py"
+OFFLINE_SCRIPT = "sota_scripts/atq_sac_offline.py"
 
 
 class StudyError(AnalysisError):
@@ -115,23 +119,37 @@ def _last_at_or_before(series, step):
 RECORD_FILES = ("config.yaml", "summary.json", "evaluations.jsonl", ".hydra/overrides.yaml")
 
 
-def _checkpoint_frames(run: Path) -> int | None:
-    """Frames of the run's latest checkpoint, ``None`` without a readable one."""
+def run_length(record: dict) -> tuple[str, int, str]:
+    """``(unit, total, script)`` of a run (``record`` is :func:`~torchrl_atq.analysis.runs.read_run`'s):
+    an online run counts ``frames`` up to ``collector.total_frames``, an offline run ``updates`` up to
+    ``optim.num_updates``.
+
+    Examples:
+        >>> run_length({"unit": "updates", "cfg": {"optim": {"num_updates": 500}}})
+        ('updates', 500, 'sota_scripts/atq_sac_offline.py')
+    """
+    if record["unit"] == "frames":
+        return "frames", int(record["cfg"]["collector"]["total_frames"]), ONLINE_SCRIPT
+    return "updates", int(record["cfg"]["optim"]["num_updates"]), OFFLINE_SCRIPT
+
+
+def _checkpoint_step(run: Path, unit: str = "frames") -> int | None:
+    """The ``unit`` counter (frames or updates) of the run's latest checkpoint, ``None`` without a readable one."""
     from torchrl_atq.recipes.checkpoint import CheckpointError, read_manifest
 
     try:
-        return int(read_manifest(run)["counters"]["frames"])
+        return int(read_manifest(run)["counters"][unit])
     except (CheckpointError, KeyError):
         return None
 
 
-def _finished_record(record: dict, total_frames: int):
+def _finished_record(record: dict, total: int, unit: str = "frames"):
     """``(counters, evaluations)`` from a finished run's ``summary.json`` and ``evaluations.jsonl``
     (``record`` is :func:`~torchrl_atq.analysis.runs.read_run`'s), or ``None`` if the run has no finished
-    summary, or a checkpoint at other frames than the summary's (a run rewound or continued since: then
-    its latest checkpoint counts)."""
+    summary at ``total`` ``unit`` (frames online, updates offline), or a checkpoint at another step than
+    the summary's (a run rewound or continued since: then its latest checkpoint counts)."""
     run, summary = record["dir"], record["summary"]
-    if summary is None or not summary.get("finished") or int(summary.get("frames", 0)) < total_frames:
+    if summary is None or not summary.get("finished") or int(summary.get(unit, 0)) < total:
         return None
     if not (run / "evaluations.jsonl").is_file():
         raise StudyError(
@@ -139,13 +157,11 @@ def _finished_record(record: dict, total_frames: int):
             f"whole record ({', '.join(RECORD_FILES)}, logs/scalars/*.csv)."
         )
     evals = record["evaluations"]
-    evals = [e for e in evals if "return" in e and "frames" in e and int(e["frames"]) <= int(summary["frames"])]
-    counters = {
-        "frames": int(summary["frames"]),
-        "updates": int(summary["updates"]),
-        "elapsed_s": float(summary["elapsed_s"]),
-    }
-    if (run / "checkpoints").is_dir() and _checkpoint_frames(run) not in (None, counters["frames"]):
+    evals = [e for e in evals if "return" in e and unit in e and int(e[unit]) <= int(summary[unit])]
+    counters = {"updates": int(summary["updates"]), "elapsed_s": float(summary["elapsed_s"])}
+    if unit == "frames":
+        counters = {"frames": int(summary["frames"]), **counters}
+    if (run / "checkpoints").is_dir() and _checkpoint_step(run, unit) not in (None, counters[unit]):
         return None
     return counters, evals
 
@@ -319,57 +335,91 @@ def _import_rliable():
     return rly, metrics
 
 
-def aggregates(arms: dict[str, list[dict]], reps: int, seed: int) -> dict:
-    """rliable's IQM (final, AUC) with 95% CIs per arm, probabilities of improvement of ATQ (else of
-    the first arm) over every other arm, performance profiles and the per-evaluation mean curves."""
-    rly, metrics = _import_rliable()
+def _seeded(seed: int):
+    """A RandomState for rliable, with numpy's global RNG seeded too: rliable 1.2's StratifiedBootstrap
+    draws its resamples from the global RNG (np.random.choice) and ignores the random_state it is given,
+    so the same seed then gives the same CIs."""
     import warnings
 
     warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)  # arch, via rliable
+    np.random.seed(seed)
+    return np.random.RandomState(seed)
 
-    def rs():
-        # rliable 1.2's StratifiedBootstrap draws its resamples from numpy's global RNG (np.random.choice)
-        # and ignores the random_state it is given, so the global RNG is seeded too: the same --seed then
-        # gives the same CIs
-        np.random.seed(seed)
-        return np.random.RandomState(seed)
 
-    def iqm(x):
-        return np.array([metrics.aggregate_iqm(x)])
+def iqm_intervals(scores: dict[str, list[float]], reps: int, seed: int) -> dict[str, dict]:
+    """rliable's IQM of each arm's scores (one per run) with its 95% stratified-bootstrap CI:
+    ``{arm: {"iqm", "lo", "hi", "values"}}``.
 
+    Examples:
+        >>> out = iqm_intervals({"a": [1.0, 2.0, 3.0, 4.0], "b": [0.0, 0.0, 1.0, 9.0]}, reps=200, seed=0)
+        >>> out["a"]["iqm"], out["b"]["iqm"]  # the mean of the middle half of the runs
+        (2.5, 0.5)
+        >>> out["a"]["lo"] <= 2.5 <= out["a"]["hi"]
+        True
+    """
+    rly, metrics = _import_rliable()
+    arrays = {a: np.asarray(v, dtype=float).reshape(-1, 1) for a, v in scores.items()}
+    point, ci = rly.get_interval_estimates(
+        arrays, lambda x: np.array([metrics.aggregate_iqm(x)]), reps=reps, random_state=_seeded(seed)
+    )
+    return {
+        a: {"iqm": float(point[a][0]), "lo": float(ci[a][0, 0]), "hi": float(ci[a][1, 0]), "values": list(scores[a])}
+        for a in scores
+    }
+
+
+def improvement_intervals(pairs: dict[str, tuple], reps: int, seed: int) -> dict[str, dict]:
+    """rliable's probability of improvement ``P(X > Y)`` for each ``{name: (x scores, y scores)}`` with
+    its 95% CI: ``{name: {"p", "lo", "hi"}}``."""
+    rly, metrics = _import_rliable()
+    arrays = {
+        k: (np.asarray(x, dtype=float).reshape(-1, 1), np.asarray(y, dtype=float).reshape(-1, 1))
+        for k, (x, y) in pairs.items()
+    }
+    point, ci = rly.get_interval_estimates(
+        arrays,
+        lambda x, y: np.array([metrics.probability_of_improvement(x, y)]),
+        reps=reps,
+        random_state=_seeded(seed),
+    )
+    return {k: {"p": float(point[k][0]), "lo": float(ci[k][0, 0]), "hi": float(ci[k][1, 0])} for k in pairs}
+
+
+def mean_curve_intervals(curves: dict[str, np.ndarray], reps: int, seed: int) -> dict[str, dict]:
+    """The mean over runs at every evaluation with its 95% CI, for each arm's ``runs x evaluations``
+    array: ``{arm: {"mean", "lo", "hi"}}`` (lists over the evaluations)."""
+    rly, metrics = _import_rliable()
+    arrays = {a: np.asarray(c, dtype=float)[:, None, :] for a, c in curves.items()}  # runs x 1 x evals
+    point, ci = rly.get_interval_estimates(
+        arrays,
+        lambda s: np.array([metrics.aggregate_mean(s[..., j]) for j in range(s.shape[-1])]),
+        reps=reps,
+        random_state=_seeded(seed),
+    )
+    return {a: {"mean": point[a].tolist(), "lo": ci[a][0].tolist(), "hi": ci[a][1].tolist()} for a in curves}
+
+
+def aggregates(arms: dict[str, list[dict]], reps: int, seed: int) -> dict:
+    """rliable's IQM (final, AUC) with 95% CIs per arm, probabilities of improvement of ATQ (else of
+    the first arm) over every other arm, performance profiles and the per-evaluation mean curves."""
+    rly, _ = _import_rliable()
     out = {"reps": reps, "confidence": 0.95, "arms": {}, "improvement": {}, "profiles": {}, "curves": {}}
     for column in ("final_eval_return", "auc_eval_return"):
-        scores = {a: np.array([[r[column]] for r in runs]) for a, runs in arms.items()}
-        point, ci = rly.get_interval_estimates(scores, iqm, reps=reps, random_state=rs())
-        for a in arms:
-            out["arms"].setdefault(a, {})[column] = {
-                "iqm": float(point[a][0]),
-                "lo": float(ci[a][0, 0]),
-                "hi": float(ci[a][1, 0]),
-                "values": [r[column] for r in arms[a]],
-            }
+        for a, v in iqm_intervals({a: [r[column] for r in runs] for a, runs in arms.items()}, reps, seed).items():
+            out["arms"].setdefault(a, {})[column] = v
     names = list(arms)
     base = "atq" if "atq" in arms else names[0]
     for column in ("final_eval_return", "auc_eval_return"):
         pairs = {
-            f"{base}>{o}": (np.array([[r[column]] for r in arms[base]]), np.array([[r[column]] for r in arms[o]]))
-            for o in names
-            if o != base
+            f"{base}>{o}": ([r[column] for r in arms[base]], [r[column] for r in arms[o]]) for o in names if o != base
         }
-        point, ci = rly.get_interval_estimates(
-            pairs, lambda x, y: np.array([metrics.probability_of_improvement(x, y)]), reps=reps, random_state=rs()
-        )
-        for k in pairs:
-            out["improvement"].setdefault(k, {})[column] = {
-                "p": float(point[k][0]),
-                "lo": float(ci[k][0, 0]),
-                "hi": float(ci[k][1, 0]),
-            }
+        for k, v in improvement_intervals(pairs, reps, seed).items():
+            out["improvement"].setdefault(k, {})[column] = v
     finals = {a: np.array([[r["final_eval_return"]] for r in runs]) for a, runs in arms.items()}
     lo = min(float(v.min()) for v in finals.values())
     hi = max(float(v.max()) for v in finals.values())
     taus = np.linspace(lo, hi if hi > lo else lo + 1.0, 81)
-    rs()  # the profiles' bootstrap draws from the global RNG as well
+    _seeded(seed)  # the profiles' bootstrap draws from the global RNG as well
     profiles, profile_cis = rly.create_performance_profile(finals, taus, reps=reps)
     out["profiles"] = {
         "tau": taus.tolist(),
@@ -379,17 +429,10 @@ def aggregates(arms: dict[str, list[dict]], reps: int, seed: int) -> dict:
         },
     }
     frames = next(iter(arms.values()))[0]["eval_frames"]
-    curves = {a: np.array([[r["eval_returns"]] for r in runs]) for a, runs in arms.items()}  # runs x 1 x evals
-    point, ci = rly.get_interval_estimates(
-        curves,
-        lambda s: np.array([metrics.aggregate_mean(s[..., j]) for j in range(s.shape[-1])]),
-        reps=reps,
-        random_state=rs(),
+    curves = mean_curve_intervals(
+        {a: np.array([r["eval_returns"] for r in runs]) for a, runs in arms.items()}, reps, seed
     )
-    out["curves"] = {
-        "frames": frames.tolist(),
-        **{a: {"mean": point[a].tolist(), "lo": ci[a][0].tolist(), "hi": ci[a][1].tolist()} for a in arms},
-    }
+    out["curves"] = {"frames": frames.tolist(), **curves}
     out["power"] = power_table(arms, base)
     out["diagnostics"] = {
         a: {key: _series_summary([r[key] for r in runs]) for key in ("alphas", "entropies")} for a, runs in arms.items()
@@ -397,7 +440,13 @@ def aggregates(arms: dict[str, list[dict]], reps: int, seed: int) -> dict:
     return out
 
 
-def power_table(arms: dict[str, list[dict]], base: str, power: float = 0.8, alpha: float = 0.05) -> dict:
+def power_table(
+    arms: dict[str, list[dict]],
+    base: str,
+    power: float = 0.8,
+    alpha: float = 0.05,
+    columns: tuple[str, ...] = ("final_eval_return", "auc_eval_return"),
+) -> dict:
     """Per comparison ``base>other`` and column: the measured difference of means, the pooled sd over
     seeds and the seeds per arm a two-sided t-test would need to detect that difference with
     ``power`` (:func:`torchrl_atq.analysis.seeds_for_power`; ``None``: no difference or no spread)."""
@@ -407,7 +456,7 @@ def power_table(arms: dict[str, list[dict]], base: str, power: float = 0.8, alph
     for other in arms:
         if other == base:
             continue
-        for column in ("final_eval_return", "auc_eval_return"):
+        for column in columns:
             x = np.array([r[column] for r in arms[base]])
             y = np.array([r[column] for r in arms[other]])
             delta = float(x.mean() - y.mean())
@@ -730,7 +779,8 @@ def save_records(sweep: Path, out: Path) -> list[Path]:
     copied = []
     for run in find_runs([sweep]):
         rec = read_run(run)
-        if _finished_record(rec, int(rec["cfg"]["collector"]["total_frames"])) is None:
+        unit, total, _ = run_length(rec)
+        if _finished_record(rec, total, unit) is None:
             print(f"study.py records: {run} is not finished yet; skipped", file=sys.stderr)
             continue
         dest = dest_root / run.relative_to(sweep)
@@ -783,6 +833,19 @@ def _sweep_jobs(sweep: Path) -> tuple[list[str], list[dict[str, str]], str]:
     return fixed, jobs, str(hydra.get("sweep", {}).get("subdir", ""))
 
 
+def _sweep_script(sweep: Path) -> str:
+    """The recipe a sweep ran (its ``multirun.yaml``'s ``hydra.job.name``): the offline one for
+    ``atq_sac_offline``, else the online one."""
+    from omegaconf import OmegaConf
+
+    path = sweep / "multirun.yaml"
+    if path.is_file():
+        name = OmegaConf.to_container(OmegaConf.load(path), resolve=False).get("hydra", {}).get("job", {}).get("name")
+        if name == Path(OFFLINE_SCRIPT).stem:
+            return OFFLINE_SCRIPT
+    return ONLINE_SCRIPT
+
+
 def _override_key(overrides) -> str:
     return json.dumps({o.partition("=")[0]: o.partition("=")[2] for o in overrides}, sort_keys=True)
 
@@ -802,44 +865,47 @@ def resume_commands(sweep: Path, python: str = "python") -> list[str]:
         overrides_file = run / ".hydra" / "overrides.yaml"
         overrides = [str(o) for o in OmegaConf.load(overrides_file)] if overrides_file.is_file() else []
         overrides = [o for o in overrides if not o.startswith("resume=")]
-        cfg = OmegaConf.load(cfg_path)
+        rec = read_run(run)
+        unit, total, script = run_length(rec)
         seen.add(_override_key(overrides))
-        frames = _checkpoint_frames(run)
-        if frames is None and _finished_record(read_run(run), int(cfg.collector.total_frames)) is not None:
+        step = _checkpoint_step(run, unit)
+        if step is None and _finished_record(rec, total, unit) is not None:
             continue  # a committed record of a finished run (no checkpoints)
-        if frames is not None and frames >= int(cfg.collector.total_frames):
+        if step is not None and step >= total:
             continue
         if not overrides_file.is_file():
             raise StudyError(
                 f"run {str(run)!r} is unfinished but has no .hydra/overrides.yaml to rebuild its "
                 "command from; continue it by hand with resume=<run dir> and its settings."
             )
-        if frames is not None:  # continue from the checkpoint; Hydra's own files of the session go to .resume/
+        if step is not None:  # continue from the checkpoint; Hydra's own files of the session go to .resume/
             extra = [f"resume={run}", f"hydra.run.dir={run}/.resume/" + "${now:%Y%m%d-%H%M%S}"]
-            commands.append(" ".join([python, ONLINE_SCRIPT, *map(shlex.quote, overrides + extra)]))
+            commands.append(" ".join([python, script, *map(shlex.quote, overrides + extra)]))
         else:  # killed before its first checkpoint: nothing to continue, start it again in a clean dir
             commands.append(
                 f"rm -rf {shlex.quote(str(run))} && "
-                + " ".join([python, ONLINE_SCRIPT, *map(shlex.quote, overrides + [f"hydra.run.dir={run}"])])
+                + " ".join([python, script, *map(shlex.quote, overrides + [f"hydra.run.dir={run}"])])
             )
     fixed, jobs, subdir = _sweep_jobs(sweep)
+    script = _sweep_script(sweep)
     for job in jobs:
         overrides = fixed + [f"{k}={v}" for k, v in job.items()]
         if _override_key(overrides) in seen:
             continue
         run_dir = sweep / _format_subdir(subdir, job)  # the dir Hydra's sweep would have given the job
-        commands.append(" ".join([python, ONLINE_SCRIPT, *map(shlex.quote, overrides + [f"hydra.run.dir={run_dir}"])]))
+        commands.append(" ".join([python, script, *map(shlex.quote, overrides + [f"hydra.run.dir={run_dir}"])]))
     return commands
 
 
 def _format_subdir(subdir: str, job: dict) -> str:
     """The sweep subdir of a job that never ran, from its swept values (``${estimator.kind}`` is the
-    estimator group's choice; a key it does not sweep, e.g. ``${hydra.job.num}``, becomes ``new``)."""
+    estimator group's choice, ``${algo.name}`` the algo group's; a key it does not sweep, e.g.
+    ``${hydra.job.num}``, becomes ``new``)."""
 
     def value(match):
         key = match.group(1)
-        if key == "estimator.kind":
-            key = "estimator"
+        if key in ("estimator.kind", "algo.name"):  # a config group's choice: swept as the group
+            key = key.partition(".")[0]
         if key in job:
             return job[key]
         return "new"
