@@ -392,43 +392,47 @@ def test_composite_actor_term_in_chunks_matches_one_call():
 
 
 # ----------------------------------------------------------------------------- private surface
-#: every private TorchRL member torchrl_atq/loss.py still uses (none has a public equivalent in
-#: torchrl 0.14.1), where it comes from, and the parameters we pass it. A TorchRL upgrade that
-#: moves one fails here with its name instead of deep inside a training run.
+#: every private TorchRL member the shared actor term (torchrl_atq/actor_term.py, used by every ATQ
+#: loss) and torchrl_atq/loss.py still use (none has a public equivalent in torchrl 0.14.1), where it
+#: comes from, and the parameters we pass it. A TorchRL upgrade that moves one fails here with its name
+#: instead of deep inside a training run. The critics' vmap is read by name (``critics_vmap_attr``,
+#: checked below; tests/test_sac_family.py checks it for CrossQ, TQC and CQL).
 PRIVATE_TORCHRL_MEMBERS = {
-    # SACLoss / LossModule members (looked up on a built SACLoss: _vmap_qnetworkN0 is an attribute)
+    # SACLoss / LossModule members (looked up on a built SACLoss)
     "_alpha": ("torchrl.objectives.SACLoss", None),  # alpha = exp(log_alpha), clamped, no grad
     "_maybe_get_priority_weight": ("torchrl.objectives.SACLoss", ("tensordict",)),
     "_reduce_loss": ("torchrl.objectives.SACLoss", ("loss", "tensordict", "weights")),
     "_make_vmap": ("torchrl.objectives.SACLoss", ()),  # overridden: builds _loop_qnetworkN0 too
-    "_vmap_qnetworkN0": ("torchrl.objectives.SACLoss", None),  # SACLoss's vmap over the critics
     # module-level helpers
     "_vmap_func": ("torchrl.objectives.utils", ("module", "pseudo_vmap")),
 }
 
 
 def _private_names_used_by_loss_module() -> set[str]:
-    """Private names loss.py reads from ``self`` / ``super()`` or imports, minus its own."""
+    """Private names actor_term.py and loss.py read from ``self`` / ``super()`` or import, minus their own."""
     import ast
     import inspect
 
+    import torchrl_atq.actor_term as actor_term_module
     import torchrl_atq.loss as loss_module
 
-    tree = ast.parse(inspect.getsource(loss_module))
     own, used = set(), set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom):
-            used |= {a.name for a in node.names if a.name.startswith("_") and not a.name.startswith("__")}
-        elif isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
-            base = node.value
-            is_self = isinstance(base, ast.Name) and base.id == "self"
-            is_super = isinstance(base, ast.Call) and getattr(base.func, "id", None) == "super"
-            if is_self or is_super:
-                (own if isinstance(node.ctx, ast.Store) else used).add(node.attr)
-        elif isinstance(node, ast.ClassDef) and node.name == "ATQSACLoss":
-            for item in node.body:
-                if isinstance(item, ast.FunctionDef) and item.name.startswith("_") and not hasattr(SACLoss, item.name):
-                    own.add(item.name)
+    for module in (actor_term_module, loss_module):
+        tree = ast.parse(inspect.getsource(module))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and not (node.module or "").startswith("torchrl_atq"):
+                used |= {a.name for a in node.names if a.name.startswith("_") and not a.name.startswith("__")}
+            elif isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__"):
+                base = node.value
+                is_self = isinstance(base, ast.Name) and base.id == "self"
+                is_super = isinstance(base, ast.Call) and getattr(base.func, "id", None) == "super"
+                if is_self or is_super:
+                    (own if isinstance(node.ctx, ast.Store) else used).add(node.attr)
+            elif isinstance(node, ast.ClassDef) and node.name in ("SharedPointActorTerm", "ATQSACLoss"):
+                for item in node.body:
+                    if isinstance(item, ast.FunctionDef) and item.name.startswith("_"):
+                        if not hasattr(SACLoss, item.name):
+                            own.add(item.name)
     return used - own
 
 
@@ -438,12 +442,14 @@ def test_private_torchrl_members_still_exist():
 
     used = _private_names_used_by_loss_module()
     assert used == set(PRIVATE_TORCHRL_MEMBERS), (
-        "torchrl_atq/loss.py uses private members not listed in PRIVATE_TORCHRL_MEMBERS (or no longer "
-        f"uses listed ones): unlisted {sorted(used - set(PRIVATE_TORCHRL_MEMBERS))}, "
+        "torchrl_atq/actor_term.py and loss.py use private members not listed in PRIVATE_TORCHRL_MEMBERS (or "
+        f"no longer use listed ones): unlisted {sorted(used - set(PRIVATE_TORCHRL_MEMBERS))}, "
         f"unused {sorted(set(PRIVATE_TORCHRL_MEMBERS) - used)}"
     )
     sac, _ = _build(CASES["v2"], SACLoss)
     moved = []
+    if not callable(getattr(sac, ATQSACLoss.critics_vmap_attr, None)):
+        moved.append(f"SACLoss has no {ATQSACLoss.critics_vmap_attr} (its vmap over the critics)")
     for name, (where, params) in PRIVATE_TORCHRL_MEMBERS.items():
         owner = sac if where == "torchrl.objectives.SACLoss" else importlib.import_module(where)
         try:

@@ -13,8 +13,9 @@ import torch
 from hydra import compose, initialize_config_dir
 from torchrl.objectives import BCLoss, CQLLoss, IQLLoss
 
+from torchrl_atq import ATQCQLLoss
 from torchrl_atq.recipes.config import ConfigError
-from torchrl_atq.recipes.factories import make_loss_module, make_models, make_update
+from torchrl_atq.recipes.factories import make_loss_module, make_models, make_scheduler, make_update
 from torchrl_atq.recipes.logging import read_scalars
 from torchrl_atq.recipes.rollouts import collect_episodes, episodes_to_rows
 from torchrl_atq.recipes.writers import write_d4rl_hdf5
@@ -90,12 +91,15 @@ def test_algo_group_composes_with_the_published_settings():
 
 def test_bad_algo_settings_are_refused_with_what_is_accepted(tmp_path):
     with pytest.raises(ConfigError) as err:
-        offline.train(_cfg("algo=cql", "estimator=atq", "algo.num_random=0", "algo.temperature=-1"), tmp_path)
+        offline.train(_cfg("algo=cql", "algo.num_random=0", "algo.temperature=-1"), tmp_path)
     msg = str(err.value)
-    assert "algo=cql trains TorchRL's CQL loss with its own actor term; estimator.kind must be 'sac'" in msg
     assert "algo.num_random must be an integer >= 1" in msg and "algo.temperature must be a finite number > 0" in msg
-    with pytest.raises(ConfigError, match="algo.expectile must be a finite number > 0 and < 1, got 1.0"):
-        offline.train(_cfg("algo=iql", "algo.expectile=1.0"), tmp_path)
+    with pytest.raises(ConfigError) as err:
+        offline.train(_cfg("algo=iql", "estimator=atq", "algo.expectile=1.0"), tmp_path)
+    msg = str(err.value)
+    assert "algo=iql trains TorchRL's IQL loss with its own actor term; estimator.kind must be 'sac'" in msg
+    assert "for CQL (algo=cql estimator=atq)" in msg
+    assert "algo.expectile must be a finite number > 0 and < 1, got 1.0" in msg
     with pytest.raises(ConfigError, match="algo.name must be one of 'atq', 'sac_n', 'cql', 'iql', 'bc', got 'td3'"):
         offline.train(_cfg("algo.name=td3"), tmp_path)
 
@@ -106,13 +110,14 @@ def test_bad_algo_settings_are_refused_with_what_is_accepted(tmp_path):
         ("cql", CQLLoss, ["actor", "critic", "alpha"]),
         ("iql", IQLLoss, ["actor", "critic", "value"]),
         ("bc", BCLoss, ["actor"]),
+        ("cql estimator=atq", ATQCQLLoss, ["actor", "critic", "alpha"]),  # CQL with the ATQ actor term
     ],
 )
 def test_the_loss_is_torchrls_and_the_update_steps_what_it_has(algo, loss_class, groups):
     """TorchRL's own loss object; the one update step optimizes exactly its parameter groups."""
     from torchrl.data import Bounded
 
-    cfg = _cfg(f"algo={algo}", *TINY[1:])
+    cfg = _cfg(*(f"algo={algo}".split()), *TINY[1:])
     specs = {"obs_dim": 17, "action_dim": 6, "action_spec": Bounded(-torch.ones(6), torch.ones(6), (6,))}
     actor, qvalue = make_models(cfg, specs)
     loss = make_loss_module(cfg, actor, qvalue, specs=specs)
@@ -121,17 +126,23 @@ def test_the_loss_is_torchrls_and_the_update_steps_what_it_has(algo, loss_class,
     assert [g["name"] for g in update.optimizer.param_groups] == groups
     assert update.optimizer.param_groups[0]["lr"] == cfg.optim.actor_lr
     assert (update.target_updater is None) == (algo == "bc")  # BC has no target networks
+    assert (make_scheduler(cfg, loss) is not None) == (loss_class is ATQCQLLoss)  # eq. 11 drives ATQ-CQL
 
 
-@pytest.mark.parametrize("algo", ["cql", "iql", "bc"])
+@pytest.mark.parametrize("algo", ["cql", "iql", "bc", "cql-atq"])
 def test_baseline_trains_and_resumes_exactly(tmp_path, cheetah_file, algo):
-    overrides = [f"algo={algo}", *TINY, f"dataset.path={cheetah_file}", "eval.interval_updates=150"]
+    name, _, estimator = algo.partition("-")  # cql-atq: algo=cql estimator=atq (ATQCQLLoss)
+    overrides = [f"algo={name}", *([f"estimator={estimator}"] if estimator else []), *TINY]
+    overrides += [f"dataset.path={cheetah_file}", "eval.interval_updates=150"]
     straight = offline.train(_cfg(*overrides, "optim.num_updates=300"), tmp_path / "straight")
     assert straight["finished"] and straight["updates"] == 300 and straight["algo"] == algo
-    assert straight["mean_points_per_update"] is None  # no QMC point sets outside the SAC-N family
+    if estimator:  # the shared points of the ATQ actor term: between 2^0 and 2^M (M = 3 here) per update
+        assert 1.0 <= straight["mean_points_per_update"] <= 8.0
+    else:
+        assert straight["mean_points_per_update"] is None  # no QMC point sets outside the SAC-N family
     assert np.isfinite(straight["final_normalized_score"])
     scalars = read_scalars(tmp_path / "straight" / "logs")
-    term = [v for _, v in scalars[f"train_{TRAINED_TERM[algo]}"]]
+    term = [v for _, v in scalars[f"train_{TRAINED_TERM[name]}"]]
     assert len(term) == 30 and all(np.isfinite(term))
     assert np.mean(term[-10:]) < np.mean(term[:10]), term  # what the algorithm minimizes goes down
     # 150 updates, then a resume to 300: the same evaluations and networks as the straight run

@@ -8,8 +8,12 @@ Core components (each importable on its own):
 * :class:`~torchrl_atq.sampler.SobolNormalSampler`: the shared normals and weights of one update.
 * :class:`~torchrl_atq.scheduler.BaseLevelScheduler`: the base level from the latest return (eq. 11).
 * :class:`~torchrl_atq.loss.ATQSACLoss`: a drop-in replacement for ``torchrl.objectives.SACLoss``.
+* :class:`~torchrl_atq.sac_family.ATQCrossQLoss`, :class:`~torchrl_atq.sac_family.ATQTQCLoss`,
+  :class:`~torchrl_atq.sac_family.ATQCQLLoss`: the same for ``CrossQLoss``, ``TQCLoss`` and ``CQLLoss``,
+  all through one actor term, :class:`~torchrl_atq.actor_term.SharedPointActorTerm`.
 """
 
+from torchrl_atq.actor_term import SharedPointActorTerm
 from torchrl_atq.estimators import (
     ESTIMATORS,
     expected_evaluated_points,
@@ -19,16 +23,21 @@ from torchrl_atq.estimators import (
 )
 from torchrl_atq.loss import ATQSACLoss
 from torchrl_atq.qmc import SCRAMBLES, scrambled_sobol, scrambled_sobol_normal, uniform_to_normal
+from torchrl_atq.sac_family import ATQCQLLoss, ATQCrossQLoss, ATQTQCLoss
 from torchrl_atq.sampler import SobolNormalSampler
 from torchrl_atq.scheduler import BaseLevelScheduler, base_level_for_return
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "ATQCQLLoss",
+    "ATQCrossQLoss",
     "ATQSACLoss",
+    "ATQTQCLoss",
     "BaseLevelScheduler",
     "ESTIMATORS",
     "SCRAMBLES",
+    "SharedPointActorTerm",
     "SobolNormalSampler",
     "base_level_for_return",
     "expected_evaluated_points",

@@ -5,6 +5,8 @@
 * ``atq``, ``sac_n``: the SAC-N backbone, :class:`~torchrl_atq.loss.ATQSACLoss` with the actor term of
   the estimator group (``sac_n``: ``estimator=sac``, exactly TorchRL's SACLoss with N critics);
 * ``cql``: :class:`torchrl.objectives.CQLLoss` (two critics, conservative penalty on sampled actions);
+  with an estimator other than ``sac`` (``algo=cql estimator=atq``) :class:`~torchrl_atq.sac_family.ATQCQLLoss`,
+  CQLLoss with the shared-point actor term (label ``cql-atq``);
 * ``iql``: :class:`torchrl.objectives.IQLLoss` (critics, a state-value network fit by expectile
   regression, advantage-weighted actor), with :func:`make_value_network`;
 * ``bc``: :class:`torchrl.objectives.BCLoss` (the actor's negative log-likelihood of the dataset actions).
@@ -33,7 +35,8 @@ import torch
 from torchrl.modules import MLP, ValueOperator
 from torchrl.objectives import BCLoss, CQLLoss, IQLLoss
 
-from torchrl_atq.recipes.models import _activation
+from torchrl_atq.recipes.models import _activation, make_seeded_sampler
+from torchrl_atq.sac_family import ATQCQLLoss
 
 __all__ = [
     "BASELINE_ALGOS",
@@ -53,9 +56,12 @@ OFFLINE_ALGOS = (*SAC_N_ALGOS, *BASELINE_ALGOS)
 
 
 def algo_label(cfg) -> str:
-    """The algorithm a run trains, as the study tables name it: ``cql``, ``iql``, ``bc``; in the SAC-N
-    family ``sac_n`` for SAC's one-sample actor term, else the estimator kind (``atq``, ``qmc``, ...)."""
+    """The algorithm a run trains, as the study tables name it: ``cql``, ``iql``, ``bc`` (``cql-atq``: CQL
+    with the ATQ actor term); in the SAC-N family ``sac_n`` for SAC's one-sample actor term, else the
+    estimator kind (``atq``, ``qmc``, ...)."""
     name = str(cfg.algo.name)
+    if name == "cql" and cfg.estimator.kind != "sac":
+        return f"cql-{cfg.estimator.kind}"  # CQL with the shared-point actor term (ATQCQLLoss)
     if name in BASELINE_ALGOS:
         return name
     return "sac_n" if cfg.estimator.kind == "sac" else str(cfg.estimator.kind)
@@ -91,9 +97,28 @@ def make_baseline_loss(cfg, actor, qvalue, *, obs_dim: int, device: torch.device
     if algo.name == "bc":
         return BCLoss(actor)
     if algo.name == "cql":
-        loss = CQLLoss(
+        est = cfg.estimator
+        atq = {}  # CQLLoss, or with another estimator ATQCQLLoss: CQL with the shared-point actor term
+        if est.kind != "sac":
+            adaptive = est.base_level == "adaptive"
+            atq["sampler"] = make_seeded_sampler(
+                estimator=est.kind,
+                max_level=int(est.max_level),
+                base_level=None if adaptive else int(est.base_level),
+                scramble=est.scramble,
+                level_decay=est.level_decay,
+                seed=cfg.get("seed"),
+                device=device,
+            )
+            atq.update(
+                actor_critic_call=cfg.loss.actor_critic_call,
+                actor_critic_dtype=cfg.loss.actor_critic_dtype,
+                actor_chunk_rows=cfg.loss.actor_chunk_rows,
+            )
+        loss = (ATQCQLLoss if atq else CQLLoss)(
             actor,
             qvalue,
+            **atq,
             loss_function="l2",
             alpha_init=float(cfg.optim.get("alpha_init", 1.0)),
             min_q_weight=float(algo.min_q_weight),

@@ -35,7 +35,7 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyMemmapStorage, LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.envs import EnvCreator
 
-from ..loss import ATQSACLoss
+from ..actor_term import SharedPointActorTerm
 from ..scheduler import BaseLevelScheduler
 from .baselines import BASELINE_ALGOS, make_baseline_loss, update_loss_keys
 from .config import ADAPTIVE
@@ -110,7 +110,7 @@ def make_scheduler(cfg: DictConfig, loss) -> BaseLevelScheduler | None:
     """eq. 11's :class:`~torchrl_atq.scheduler.BaseLevelScheduler` on ``loss`` when
     ``estimator.base_level`` is ``adaptive`` (with ``estimator.beta`` and ``return_reference``), else ``None``."""
     est = cfg.estimator
-    if est.base_level != ADAPTIVE or not isinstance(loss, ATQSACLoss):
+    if est.base_level != ADAPTIVE or not isinstance(loss, SharedPointActorTerm):
         return None
     return BaseLevelScheduler(loss, beta=est.beta, return_reference=est.return_reference)
 

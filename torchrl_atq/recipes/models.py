@@ -123,6 +123,38 @@ def resolve_actor_critic_dtype(value: str | None, device: torch.device | str) ->
     return value
 
 
+def make_seeded_sampler(
+    *,
+    estimator: str = "atq",
+    max_level: int = 10,
+    base_level: int | None = None,
+    scramble: str = "owen",
+    level_decay: float = 1.0,
+    seed: int | None = None,
+    device: torch.device | str = "cpu",
+) -> SobolNormalSampler:
+    """The :class:`~torchrl_atq.sampler.SobolNormalSampler` of a recipe's ATQ loss, its random stream
+    seeded by ``seed`` (``seed + 7919``: apart from the run's other streams), so that it is
+    checkpointed and resumed with the loss.
+
+    Examples:
+        >>> s = make_seeded_sampler(max_level=4, base_level=2, seed=0)
+        >>> s.estimator, s.max_level, s.base_level
+        ('atq', 4, 2)
+    """
+    generator = None
+    if seed is not None:
+        generator = torch.Generator(device=device).manual_seed(int(seed) + 7919)
+    return SobolNormalSampler(
+        max_level=max_level,
+        base_level=base_level,
+        estimator=estimator,
+        scramble=scramble,
+        level_decay=level_decay,
+        generator=generator,
+    )
+
+
 def make_atq_loss(
     actor,
     qvalue,
@@ -152,16 +184,14 @@ def make_atq_loss(
     evaluations (see :class:`~torchrl_atq.loss.ATQSACLoss`); ``actor_critic_dtype="auto"`` is
     :func:`resolve_actor_critic_dtype` on ``device``.
     """
-    generator = None
-    if seed is not None:
-        generator = torch.Generator(device=device).manual_seed(int(seed) + 7919)
-    sampler = SobolNormalSampler(
+    sampler = make_seeded_sampler(
+        estimator=estimator,
         max_level=max_level,
         base_level=base_level,
-        estimator=estimator,
         scramble=scramble,
         level_decay=level_decay,
-        generator=generator,
+        seed=seed,
+        device=device,
     )
     loss = ATQSACLoss(
         actor_network=actor,

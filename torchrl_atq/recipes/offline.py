@@ -76,19 +76,20 @@ def check_dataset_config(ds, c: Checker) -> None:
 
 
 def check_algo_config(cfg, c: Checker) -> None:
-    """``algo`` (``conf/algo/*.yaml``): a known algorithm with valid settings. CQL, IQL and BC train
-    TorchRL's losses, whose actor terms are their own: they refuse any estimator but ``sac``."""
+    """``algo`` (``conf/algo/*.yaml``): a known algorithm with valid settings. IQL and BC train TorchRL's
+    losses, whose actor terms are not SAC's: they refuse any estimator but ``sac``; CQL takes any
+    (``estimator=atq``: ATQCQLLoss, CQL with the shared-point actor term)."""
     algo = cfg.get("algo")
     if algo is None:
         c.fail(f"algo is missing: choose one of {', '.join(OFFLINE_ALGOS)} (algo=<name>, conf/algo/).")
         return
     if not c.choice("algo.name", algo.get("name"), OFFLINE_ALGOS) or algo.name in SAC_N_ALGOS:
         return
-    if cfg.estimator.kind != "sac":
+    if cfg.estimator.kind != "sac" and algo.name != "cql":
         c.fail(
             f"algo={algo.name} trains TorchRL's {algo.name.upper()} loss with its own actor term; "
             f"estimator.kind must be 'sac' (the algo's default), got {cfg.estimator.kind!r}. The ATQ actor "
-            "term is offered for the SAC-N backbone (algo=atq)."
+            "term is offered for the SAC-N backbone (algo=atq) and for CQL (algo=cql estimator=atq)."
         )
     if algo.name == "cql":
         c.number("algo.min_q_weight", algo.min_q_weight, low=0.0)

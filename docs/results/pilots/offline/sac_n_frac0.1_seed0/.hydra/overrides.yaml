@@ -1,0 +1,9 @@
+- experiment=cpu_offline_study
+- dataset.num_qvalue_nets=5
+- dataset.max_level=4
+- eval.interval_updates=2500
+- eval.episodes=3
+- seed=0
+- algo=sac_n
+- dataset.fraction=0.1
+- optim.num_updates=30000

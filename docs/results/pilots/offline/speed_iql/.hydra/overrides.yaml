@@ -1,0 +1,11 @@
+- experiment=cpu_offline_study
+- dataset.num_qvalue_nets=5
+- dataset.max_level=4
+- eval.interval_updates=2500
+- eval.episodes=3
+- seed=0
+- algo=iql
+- dataset.fraction=1.0
+- optim.num_updates=1000
+- eval.interval_updates=0
+- eval.final_episodes=1
