@@ -7,6 +7,7 @@ defaults:
   - env: halfcheetah
   - estimator: atq
   - _self_
+  - loss: sac                    # sac | crossq | tqc (conf/loss/*.yaml: each loss's published settings)
   - optional experiment: null
 
 seed: 0
@@ -33,6 +34,7 @@ optim:
   lr: 3.0e-4
   weight_decay: 0.0
   adam_eps: 1.0e-8
+  adam_betas: [0.9, 0.999]       # CrossQ: [0.5, 0.999]
   gamma: 0.99
   target_update_polyak: 0.995
   alpha_init: 1.0
@@ -47,6 +49,13 @@ network:
   scale_lb: 1.0e-4
 
 loss:
+  # the SAC-family loss (set by the loss group): sac (ATQSACLoss), crossq (ATQCrossQLoss), tqc (ATQTQCLoss)
+  name: sac
+  critic_num_cells: null         # critic width; null: network.num_cells (CrossQ: wider critics)
+  batch_renorm_momentum: null    # crossq: BatchRenorm1d momentum of the critics
+  policy_delay: 1                # crossq: actor and alpha updated every policy_delay-th update
+  num_quantiles: null            # tqc: quantiles per critic
+  top_quantiles_to_drop_per_net: null   # tqc: quantiles each critic drops from the Bellman target
   # how ATQ's actor term calls the critics on the [points, batch] rows: auto (ATQSACLoss's rule: one
   # call per critic on the CPU or for <= 4 critics, vmap otherwise), vmap or loop. Same values.
   actor_critic_call: auto

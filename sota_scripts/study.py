@@ -1,10 +1,27 @@
-r"""Aggregate, record and resume the CPU-scale evidence study: SAC vs ATQ vs matched plain QMC.
+r"""Aggregate, record and resume the CPU-scale evidence studies: online SAC vs ATQ vs matched plain QMC
+(and CrossQ vs ATQ-CrossQ), and the offline data-fraction study (ATQ, SAC-N, CQL, IQL, BC).
 
     python sota_scripts/atq_sac_online.py -m experiment=cpu_study_hopper         # the 15 runs
     python sota_scripts/study.py aggregate runs/cpu_study/Hopper-v5/<stamp> --out docs/results
     python sota_scripts/study.py resume runs/cpu_study/Hopper-v5/<stamp>        # commands for what is left
     python sota_scripts/study.py records runs/cpu_study/Hopper-v5/<stamp> --out docs/results/runs/Hopper-v5
     python sota_scripts/study.py aggregate docs/results/runs/Hopper-v5 --out docs/results   # from the records
+
+The CrossQ study (``conf/experiment/cpu_study_crossq.yaml``) aggregates the same way into its own CSV::
+
+    python sota_scripts/study.py aggregate runs/cpu_study_crossq/HalfCheetah-v5/<stamp> --out docs/results \
+        --csv crossq_study.csv
+
+The offline study (``conf/experiment/cpu_offline_study.yaml``; :mod:`torchrl_atq.analysis.offline_study`)::
+
+    python sota_scripts/atq_sac_offline.py -m experiment=cpu_offline_study                  # ATQ, SAC-N
+    python sota_scripts/atq_sac_offline.py -m experiment=cpu_offline_study algo=cql,iql,bc seed=0,1,2
+    python sota_scripts/study.py records runs/offline_study/<stamp> --out docs/results/runs/offline
+    python sota_scripts/study.py offline docs/results/runs/offline --out docs/results
+
+``offline`` writes ``offline_study.csv`` (one row per run) and ``offline_study_<dataset>/`` (``summary.md``
+laid out like the paper's Table 1, ``aggregates.json``, ``curves.png``, ``final.png``); ``records`` and
+``resume`` work on offline sweeps too (their unit is updates, ``optim.num_updates``).
 
 ``aggregate`` reads every run directory under the paths given (a folder with ``config.yaml`` and a
 ``summary.json`` or ``checkpoints/``, as ``atq_sac_online.py`` writes them, or the copy of a finished
@@ -54,6 +71,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from torchrl_atq.analysis.offline_study import aggregate_offline
 from torchrl_atq.analysis.study import StudyError, aggregate, resume_commands, save_records
 
 
@@ -65,6 +83,12 @@ def main(argv=None) -> int:
     p.add_argument("--out", required=True, help="output directory (cpu_study.csv and cpu_study_<env>/)")
     p.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (default 2000)")
     p.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
+    p.add_argument("--csv", default="cpu_study.csv", help="the study's CSV under --out (default cpu_study.csv)")
+    o = sub.add_parser("offline", help="the offline data-fraction study: offline_study.csv, Table-1 summary, figures")
+    o.add_argument("runs", nargs="+", help="offline run directories or sweep directories (searched recursively)")
+    o.add_argument("--out", required=True, help="output directory (offline_study.csv and offline_study_<dataset>/)")
+    o.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (default 2000)")
+    o.add_argument("--seed", type=int, default=0, help="seed of the bootstrap (default 0)")
     c = sub.add_parser("records", help="copy the finished runs' small files (no checkpoints) for git")
     c.add_argument("sweep", help="the sweep directory")
     c.add_argument("--out", required=True, help="e.g. docs/results/runs/<env>: the copies go to <out>/<sweep name>/")
@@ -74,7 +98,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "aggregate":
-            aggregate(args.runs, Path(args.out), reps=args.reps, seed=args.seed)
+            aggregate(args.runs, Path(args.out), reps=args.reps, seed=args.seed, csv_name=args.csv)
+        elif args.command == "offline":
+            aggregate_offline(args.runs, Path(args.out), reps=args.reps, seed=args.seed)
         elif args.command == "records":
             copied = save_records(Path(args.sweep), Path(args.out))
             print(f"study.py: {len(copied)} finished run record(s) -> {Path(args.out) / Path(args.sweep).name}")

@@ -154,6 +154,14 @@ def test_tiny_sweep_of_the_preset_gives_the_table_and_csv(sweep, tmp_path):
     assert "| 50% |" in text and "| 100% |" in text
     assert (out / "offline_study_local_halfcheetah_medium" / "curves.png").stat().st_size > 0
     assert (out / "offline_study_local_halfcheetah_medium" / "final.png").stat().st_size > 0
+    # the command line: the same call through sota_scripts/study.py offline
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("study_cli_offline", ROOT / "sota_scripts" / "study.py")
+    cli = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cli)
+    assert cli.main(["offline", str(records), "--out", str(tmp_path / "cli"), "--reps", "200"]) == 0
+    assert _rows(tmp_path / "cli" / "offline_study.csv") == mine
     # the same aggregation from the sweep itself (runs with checkpoints) and from the records
     again = offline_study.aggregate_offline([sweep], tmp_path / "again", reps=200, seed=0)
     assert again["fractions"]["1"]["arms"] == full["arms"]

@@ -7,6 +7,8 @@ performance profiles, curves; :func:`power_table`: the seeds a t-test would need
 ``summary.md``, ``aggregates.json`` and the figures; :func:`save_records` copies a finished run's small
 files for git; :func:`resume_commands` prints what finishes a stopped sweep.
 
+An arm is the estimator (prefixed by the loss for ``loss=crossq|tqc`` runs: :func:`arm_label`).
+
 Examples:
     >>> _arm({"kind": "qmc", "base_level": 5}), _arm({"kind": "atq", "base_level": "adaptive"})
     ('qmc32', 'atq')
@@ -34,6 +36,7 @@ __all__ = [
     "StudyError",
     "aggregate",
     "aggregates",
+    "arm_label",
     "check_runs",
     "find_runs",
     "improvement_intervals",
@@ -50,6 +53,7 @@ __all__ = [
 #: the columns of cpu_study.csv, in order
 COLUMNS = (
     "env",
+    "loss",
     "estimator",
     "arm",
     "seed",
@@ -107,6 +111,21 @@ def _arm(est: dict) -> str:
     if kind in ("qmc", "mc"):
         return f"{kind}{2 ** int(b)}"
     return f"{kind}-b{b}"
+
+
+def arm_label(loss: str, est: dict) -> str:
+    """The arm of a run: the estimator's label (:func:`_arm`) for SAC runs, prefixed by the loss for the
+    rest of the SAC family (``loss=crossq``: ``crossq`` for its one-sample actor term, ``crossq-atq``).
+
+    Examples:
+        >>> arm_label("sac", {"kind": "atq", "base_level": "adaptive"}), arm_label("crossq", {"kind": "sac"})
+        ('atq', 'crossq')
+        >>> arm_label("crossq", {"kind": "atq", "base_level": "adaptive"})
+        'crossq-atq'
+    """
+    if loss == "sac":
+        return _arm(est)
+    return loss if est.get("kind") == "sac" else f"{loss}-{_arm(est)}"
 
 
 def _last_at_or_before(series, step):
@@ -231,11 +250,13 @@ def load_run(run: Path) -> dict:
         )
     est = cfg["estimator"]
     flat = rec["config"]
+    loss_name = str((cfg.get("loss") or {}).get("name", "sac"))
     return {
         "dir": run,
         "env": str(cfg["env"]["name"]),
         "estimator": str(est["kind"]),
-        "arm": _arm(est),
+        "loss": loss_name,
+        "arm": arm_label(loss_name, est),
         "seed": int(cfg["seed"]),
         "frames": step,
         "updates": int(counters["updates"]),
@@ -408,7 +429,7 @@ def aggregates(arms: dict[str, list[dict]], reps: int, seed: int) -> dict:
         for a, v in iqm_intervals({a: [r[column] for r in runs] for a, runs in arms.items()}, reps, seed).items():
             out["arms"].setdefault(a, {})[column] = v
     names = list(arms)
-    base = "atq" if "atq" in arms else names[0]
+    base = next((a for a in names if arms[a][0]["estimator"] == "atq"), names[0])  # atq, crossq-atq, ...
     for column in ("final_eval_return", "auc_eval_return"):
         pairs = {
             f"{base}>{o}": ([r[column] for r in arms[base]], [r[column] for r in arms[o]]) for o in names if o != base
@@ -701,17 +722,18 @@ def _slug(env: str) -> str:
 
 
 def write_csv(path: Path, runs: list[dict], env: str) -> int:
-    """Write this env's rows into ``path``, keeping the rows of other envs already there."""
+    """Write this env's rows into ``path``, keeping the rows of other envs already there (a file written
+    before the ``loss`` column existed: its rows are SAC's)."""
     kept = []
     if path.is_file():
         with open(path, newline="") as f:
             reader = csv.DictReader(f)
-            if reader.fieldnames is None or not set(COLUMNS) <= set(reader.fieldnames):
+            if reader.fieldnames is None or not set(COLUMNS) - {"loss"} <= set(reader.fieldnames):
                 raise StudyError(
                     f"{str(path)!r} exists but is not a study CSV (columns {reader.fieldnames}); "
                     "move it away or pass another --out."
                 )
-            kept = [row for row in reader if row["env"] != env]
+            kept = [{"loss": "sac", **row} for row in reader if row["env"] != env]
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS)
         w.writeheader()
@@ -721,8 +743,10 @@ def write_csv(path: Path, runs: list[dict], env: str) -> int:
     return len(kept) + len(runs)
 
 
-def aggregate(paths, out: Path, reps: int = 2000, seed: int = 0) -> dict:
-    """Read, check, aggregate and write (see the module docstring); returns the aggregates."""
+def aggregate(paths, out: Path, reps: int = 2000, seed: int = 0, csv_name: str = "cpu_study.csv") -> dict:
+    """Read, check, aggregate and write (see the module docstring); returns the aggregates. ``csv_name``:
+    the study's CSV under ``out`` (``crossq_study.csv`` for the CrossQ study); its stem names the
+    folder of the summary and figures (``<stem>_<env>/``)."""
     if reps < 100:
         raise StudyError(f"--reps must be >= 100 bootstrap resamples, got {reps}.")
     runs = [load_run(r) for r in find_runs(paths)]
@@ -730,16 +754,18 @@ def aggregate(paths, out: Path, reps: int = 2000, seed: int = 0) -> dict:
     env = runs[0]["env"]
     agg = aggregates(arms, reps, seed)
     out = Path(out)
-    sub = out / f"cpu_study_{_slug(env)}"
+    if not csv_name.endswith(".csv") or "/" in csv_name:
+        raise StudyError(f"--csv must be a file name ending in .csv, got {csv_name!r}.")
+    sub = out / f"{csv_name[: -len('.csv')]}_{_slug(env)}"
     sub.mkdir(parents=True, exist_ok=True)
-    n_rows = write_csv(out / "cpu_study.csv", runs, env)
+    n_rows = write_csv(out / csv_name, runs, env)
     (sub / "aggregates.json").write_text(json.dumps({"env": env, **agg}, indent=1))
     text = summary_markdown(env, arms, agg)
     (sub / "summary.md").write_text(text)
     figures = plot_all(env, arms, agg, sub)
     print(text)
     print(
-        f"{len(runs)} runs of {env} -> {out / 'cpu_study.csv'} ({n_rows} rows), {sub}/: summary.md, "
+        f"{len(runs)} runs of {env} -> {out / csv_name} ({n_rows} rows), {sub}/: summary.md, "
         f"aggregates.json, {', '.join(p.name for p in figures)}"
     )
     return {"env": env, **agg, "figures": [str(p) for p in figures]}

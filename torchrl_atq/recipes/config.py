@@ -229,6 +229,49 @@ def check_run_config(cfg, c: Checker) -> None:
     check_logger_backend(c, cfg.logger.backend)
 
 
+#: the online recipe's ``loss=`` choices (conf/loss/*.yaml)
+FAMILY_LOSSES = ("sac", "crossq", "tqc")
+
+
+def check_family_loss_config(cfg, c: Checker) -> None:
+    """The online recipe's ``loss`` group (``loss.name``: sac, crossq, tqc) and its settings: CrossQ's
+    BatchRenorm momentum and policy delay, TQC's quantiles; ``optim.adam_betas``.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> c = Checker()
+        >>> check_family_loss_config(OmegaConf.create({"loss": {"name": "tqc", "num_quantiles": 3,
+        ...     "top_quantiles_to_drop_per_net": 3, "policy_delay": 1, "critic_num_cells": None},
+        ...     "network": {"num_qvalue_nets": 2}, "optim": {"adam_betas": [0.9, 0.999]}}), c)
+        >>> print(c.errors[0])
+        loss.top_quantiles_to_drop_per_net=3 drops every quantile of a critic: it must be below loss.num_quantiles=3.
+    """
+    loss = cfg.loss
+    if not c.choice("loss.name", loss.get("name"), FAMILY_LOSSES):
+        return
+    if loss.get("critic_num_cells") is not None:
+        c.integer("loss.critic_num_cells", loss.critic_num_cells, 1)
+    delay_ok = c.integer("loss.policy_delay", loss.get("policy_delay", 1), 1)
+    if delay_ok and loss.get("policy_delay", 1) > 1 and loss.name != "crossq":
+        c.fail(
+            f"loss.policy_delay={loss.policy_delay} is CrossQ's setting (critic-only updates through its "
+            f"qvalue_loss); loss={loss.name} updates the actor every time: use loss.policy_delay=1."
+        )
+    if loss.name == "crossq":
+        c.number("loss.batch_renorm_momentum", loss.batch_renorm_momentum, low=0.0, high=1.0, low_open=True)
+    if loss.name == "tqc":
+        ok = c.integer("loss.num_quantiles", loss.num_quantiles, 1)
+        ok = c.integer("loss.top_quantiles_to_drop_per_net", loss.top_quantiles_to_drop_per_net, 0) and ok
+        if ok and loss.top_quantiles_to_drop_per_net >= loss.num_quantiles:
+            c.fail(
+                f"loss.top_quantiles_to_drop_per_net={loss.top_quantiles_to_drop_per_net} drops every quantile "
+                f"of a critic: it must be below loss.num_quantiles={loss.num_quantiles}."
+            )
+    betas = cfg.optim.get("adam_betas", [0.9, 0.999])
+    if not (len(betas) == 2 and all(isinstance(b, (int, float)) and 0 <= b < 1 for b in betas)):
+        c.fail(f"optim.adam_betas must be two numbers in [0, 1), got {list(betas)!r}.")
+
+
 #: the package each logger backend imports, and the extra that installs it
 LOGGER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb"}
 
@@ -319,6 +362,7 @@ def check_online_config(cfg) -> None:
     if cfg.env.solved_return is not None:
         c.number("env.solved_return", cfg.env.solved_return)
     check_estimator_config(cfg.estimator, c)
+    check_family_loss_config(cfg, c)
 
     col = cfg.collector
     ok_total = c.integer("collector.total_frames", col.total_frames, 1)

@@ -59,8 +59,10 @@ __all__ = [
 
 def make_models(cfg: DictConfig, specs: dict, device: torch.device | str = "cpu"):
     """``(actor, qvalue)`` for the env described by ``specs`` (:func:`~torchrl_atq.recipes.envs.env_specs`),
-    sized by ``cfg.network`` (:func:`~torchrl_atq.recipes.models.make_sac_models`)."""
-    net = cfg.network
+    sized by ``cfg.network`` (:func:`~torchrl_atq.recipes.models.make_sac_models`); ``loss=crossq``:
+    BatchRenorm critics of ``loss.critic_num_cells`` units, ``loss=tqc``: ``loss.num_quantiles`` outputs."""
+    net, loss = cfg.network, cfg.get("loss") or {}
+    name = loss.get("name", "sac")
     return make_sac_models(
         specs["obs_dim"],
         specs["action_spec"],
@@ -68,6 +70,9 @@ def make_models(cfg: DictConfig, specs: dict, device: torch.device | str = "cpu"
         depth=net.depth,
         activation=net.activation,
         scale_lb=net.scale_lb,
+        critic_num_cells=loss.get("critic_num_cells"),
+        critic_outputs=int(loss.num_quantiles) if name == "tqc" else 1,
+        critic_batch_renorm_momentum=loss.batch_renorm_momentum if name == "crossq" else None,
         device=device,
     )
 
@@ -86,9 +91,15 @@ def make_loss_module(cfg: DictConfig, actor, qvalue, device: torch.device | str 
         return make_baseline_loss(cfg, actor, qvalue, obs_dim=obs_dim, device=device)
     est = cfg.estimator
     adaptive = est.base_level == ADAPTIVE
+    name = (cfg.get("loss") or {}).get("name", "sac")
+    family = {}  # the online loss=crossq|tqc: ATQCrossQLoss / ATQTQCLoss with their own settings
+    if name == "tqc":
+        family = {"top_quantiles_to_drop_per_net": int(cfg.loss.top_quantiles_to_drop_per_net)}
     return make_atq_loss(
         actor,
         qvalue,
+        loss_name=name,
+        **family,
         estimator=est.kind,
         max_level=int(est.max_level),
         base_level=None if adaptive else int(est.base_level),
@@ -118,7 +129,8 @@ def make_scheduler(cfg: DictConfig, loss) -> BaseLevelScheduler | None:
 def make_update(cfg: DictConfig, loss) -> SACUpdate:
     """The :class:`~torchrl_atq.recipes.update.SACUpdate` of ``cfg.optim`` (``lr``, or the offline
     recipe's ``actor_lr`` / ``critic_lr``; ``alpha_lr``, weight decay, Adam's eps, clipping, Polyak)
-    and ``cfg.compile`` where the config has one. Keys a recipe does not have take SACUpdate's defaults.
+    and ``cfg.compile`` where the config has one; Adam's betas and CrossQ's ``loss.policy_delay``. Keys a
+    recipe does not have take SACUpdate's defaults.
     The outputs summed are every ``loss_*`` but for the offline ``algo=cql`` (``update_loss_keys``)."""
     optim = cfg.optim
     algo = cfg.get("algo")
@@ -136,6 +148,8 @@ def make_update(cfg: DictConfig, loss) -> SACUpdate:
         compile=bool(compile_cfg.get("compile", False)),
         compile_mode=compile_cfg.get("compile_mode"),
         loss_keys=None if algo is None else update_loss_keys(algo.name),
+        adam_betas=tuple(optim.get("adam_betas", (0.9, 0.999))),
+        policy_delay=int((cfg.get("loss") or {}).get("policy_delay", 1)),
     )
 
 

@@ -20,12 +20,24 @@ from __future__ import annotations
 import torch
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import MLP, BatchRenorm1d, ProbabilisticActor, TanhNormal, ValueOperator
 
 from torchrl_atq.loss import ATQSACLoss
+from torchrl_atq.sac_family import ATQCrossQLoss, ATQTQCLoss
 from torchrl_atq.sampler import SobolNormalSampler
 
-__all__ = ["ACTIVATIONS", "has_native_bf16", "make_sac_models", "make_atq_loss", "resolve_actor_critic_dtype"]
+__all__ = [
+    "ACTIVATIONS",
+    "LOSS_NAMES",
+    "has_native_bf16",
+    "make_atq_loss",
+    "make_sac_models",
+    "make_seeded_sampler",
+    "resolve_actor_critic_dtype",
+]
+
+#: the online recipe's ``loss=`` choices (conf/loss/*.yaml)
+LOSS_NAMES = ("sac", "crossq", "tqc")
 
 ACTIVATIONS = {
     "relu": nn.ReLU,
@@ -52,6 +64,9 @@ def make_sac_models(
     activation: str = "relu",
     observation_key: str = "observation",
     scale_lb: float = 1e-4,
+    critic_num_cells: int | None = None,
+    critic_outputs: int = 1,
+    critic_batch_renorm_momentum: float | None = None,
     device: torch.device | str = "cpu",
 ) -> tuple[ProbabilisticActor, ValueOperator]:
     """``(actor, qvalue)`` for SAC: ``depth`` hidden layers of ``num_cells`` units each.
@@ -62,6 +77,10 @@ def make_sac_models(
         num_cells, depth, activation: the MLPs (TorchRL's SAC recipe: 256 x 2, ReLU).
         observation_key: the observation entry of the tensordicts.
         scale_lb: lower bound of the policy's scale (NormalParamExtractor's biased softplus).
+        critic_num_cells: the critic's hidden width (``None``: ``num_cells``; CrossQ's critics are wider).
+        critic_outputs: values per state-action (1; TQC: the number of quantiles).
+        critic_batch_renorm_momentum: if given, a :class:`torchrl.modules.BatchRenorm1d` with this
+            momentum after each hidden layer of the critic (CrossQ's critics).
         device: where the parameters live.
 
     One critic is returned; :func:`make_atq_loss` turns it into an ensemble of
@@ -86,7 +105,19 @@ def make_sac_models(
         return_log_prob=False,
         default_interaction_type="random",
     )
-    q_net = MLP(in_features=obs_dim + action_dim, out_features=1, num_cells=cells, activation_class=act, device=device)
+    critic_cells = [critic_num_cells or num_cells] * depth
+    norm = {}
+    if critic_batch_renorm_momentum is not None:
+        norm_kwargs = {"num_features": critic_cells[0], "momentum": float(critic_batch_renorm_momentum)}
+        norm = {"norm_class": BatchRenorm1d, "norm_kwargs": norm_kwargs}
+    q_net = MLP(
+        in_features=obs_dim + action_dim,
+        out_features=int(critic_outputs),
+        num_cells=critic_cells,
+        activation_class=act,
+        device=device,
+        **norm,
+    )
     qvalue = ValueOperator(q_net, in_keys=["action", observation_key])
     return actor, qvalue
 
@@ -173,9 +204,14 @@ def make_atq_loss(
     actor_critic_dtype: str | None = None,
     actor_chunk_rows: int | str | None = "auto",
     device: torch.device | str = "cpu",
+    loss_name: str = "sac",
+    **family_kwargs,
 ) -> ATQSACLoss:
     """An :class:`~torchrl_atq.loss.ATQSACLoss` (``estimator="sac"`` is exactly TorchRL's SACLoss)
-    with a sampler whose random stream is seeded by ``seed`` (so it is checkpointed with the loss).
+    with a sampler whose random stream is seeded by ``seed`` (so it is checkpointed with the loss);
+    ``loss_name="crossq"`` / ``"tqc"``: :class:`~torchrl_atq.sac_family.ATQCrossQLoss` /
+    :class:`~torchrl_atq.sac_family.ATQTQCLoss` instead, ``family_kwargs`` going to that loss
+    (TQC's ``top_quantiles_to_drop_per_net``).
 
     The TD(0) value estimator is set with ``gamma``; ``target_entropy`` is SACLoss's ``"auto"``
     (minus the action dimension). ``deactivate_vmap`` and ``actor_critic_call`` choose how the
@@ -193,19 +229,23 @@ def make_atq_loss(
         seed=seed,
         device=device,
     )
-    loss = ATQSACLoss(
-        actor_network=actor,
-        qvalue_network=qvalue,
-        sampler=sampler,
-        num_qvalue_nets=num_qvalue_nets,
-        loss_function="l2",
-        delay_actor=False,
-        delay_qvalue=True,
-        alpha_init=alpha_init,
-        deactivate_vmap=deactivate_vmap,
-        actor_critic_call=actor_critic_call,
-        actor_critic_dtype=resolve_actor_critic_dtype(actor_critic_dtype, device),
-        actor_chunk_rows=actor_chunk_rows,
-    )
+    common = {
+        "sampler": sampler,
+        "num_qvalue_nets": num_qvalue_nets,
+        "alpha_init": alpha_init,
+        "deactivate_vmap": deactivate_vmap,
+        "actor_critic_call": actor_critic_call,
+        "actor_critic_dtype": resolve_actor_critic_dtype(actor_critic_dtype, device),
+        "actor_chunk_rows": actor_chunk_rows,
+        **family_kwargs,
+    }
+    if loss_name == "sac":
+        loss = ATQSACLoss(actor, qvalue, loss_function="l2", delay_actor=False, delay_qvalue=True, **common)
+    elif loss_name == "crossq":  # no target networks; TorchRL's default loss_function (smooth_l1), as its recipe
+        loss = ATQCrossQLoss(actor, qvalue, **common)
+    elif loss_name == "tqc":  # TQCLoss fixes its quantile Huber loss; target critics as SAC's
+        loss = ATQTQCLoss(actor, qvalue, delay_qvalue=True, **common)
+    else:
+        raise ValueError(f"loss_name must be one of {', '.join(map(repr, LOSS_NAMES))}, got {loss_name!r}.")
     loss.make_value_estimator(gamma=gamma)
     return loss

@@ -40,7 +40,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.objectives import SoftUpdate
 
 __all__ = ["ADAM_IMPLEMENTATIONS", "SACUpdate"]
@@ -75,12 +75,18 @@ class SACUpdate:
             what it costs and saves on the CPU). compile_mode (str, optional): its ``mode``.
         loss_keys (sequence of str, optional): the outputs to sum (default: every ``loss_*``); e.g.
             CQL's without ``loss_actor_bc``, the behaviour-cloning warm-up term of CQLLoss.
+        adam_betas (tuple of float): Adam's betas (default ``(0.9, 0.999)``; CrossQ: ``(0.5, 0.999)``).
+        policy_delay (int): update the actor and the temperature on every ``policy_delay``-th update
+            only (CrossQ: 3); the others are critic-only updates through the loss's ``qvalue_loss``
+            (a loss without one refuses ``policy_delay > 1``). Adam skips the parameters without a
+            gradient, so a critic-only update leaves the actor's and alpha's optimizer state as it is.
 
     Attributes:
         optimizer (torch.optim.Adam): the single optimizer (groups ``actor``, ``critic``,
             ``value``, ``alpha``, in this order, those the loss has); checkpoint it with :meth:`state_dict`.
         target_updater (SoftUpdate or None): the target-network updater (None without targets).
-        num_updates (int): updates done by this object (not checkpointed: the run state counts).
+        num_updates (int): updates done (checkpointed with :meth:`state_dict`: it sets the phase of
+            ``policy_delay``).
     """
 
     def __init__(
@@ -99,7 +105,19 @@ class SACUpdate:
         compile: bool = False,
         compile_mode: str | None = None,
         loss_keys: Sequence[str] | None = None,
+        adam_betas: Sequence[float] = (0.9, 0.999),
+        policy_delay: int = 1,
     ) -> None:
+        if isinstance(policy_delay, bool) or not isinstance(policy_delay, int) or policy_delay < 1:
+            raise ValueError(f"policy_delay must be an integer >= 1, got {policy_delay!r}.")
+        if policy_delay > 1 and not callable(getattr(loss, "qvalue_loss", None)):
+            raise ValueError(
+                f"policy_delay={policy_delay} needs critic-only updates, but {type(loss).__name__} has no "
+                "qvalue_loss method (CrossQLoss / ATQCrossQLoss have one); use policy_delay=1."
+            )
+        betas = tuple(float(b) for b in adam_betas)
+        if len(betas) != 2 or not all(0.0 <= b < 1.0 for b in betas):
+            raise ValueError(f"adam_betas must be two numbers in [0, 1), got {adam_betas!r}.")
         if adam not in ADAM_IMPLEMENTATIONS:
             raise ValueError(f"adam must be one of {', '.join(map(repr, ADAM_IMPLEMENTATIONS))}, got {adam!r}.")
         for name, value in (("lr", lr), ("actor_lr", actor_lr), ("critic_lr", critic_lr), ("alpha_lr", alpha_lr)):
@@ -129,17 +147,22 @@ class SACUpdate:
             if params
         ]
         impl = {"fused": {"fused": True}, "foreach": {"foreach": True}, "for_loop": {"foreach": False}}[adam]
-        self.optimizer = torch.optim.Adam(groups, eps=adam_eps, **impl)
+        self.optimizer = torch.optim.Adam(groups, eps=adam_eps, betas=betas, **impl)
+        self.policy_delay = policy_delay
         has_targets = any(name.startswith("target_") and name.endswith("_params") for name, _ in loss.named_children())
         self.target_updater = SoftUpdate(loss, eps=target_update_polyak) if has_targets else None
         self.num_updates = 0
         self._step = torch.compile(self._eager_step, mode=compile_mode, dynamic=True) if compile else self._eager_step
 
     def _eager_step(self, batch: TensorDictBase) -> TensorDictBase:
-        out = self.loss(batch)
-        keys = self.loss_keys
-        if keys is None:
-            keys = [key for key in out.keys() if isinstance(key, str) and key.startswith("loss_")]
+        if self.num_updates % self.policy_delay == 0:  # every update, or every policy_delay-th one
+            out = self.loss(batch)
+            keys = self.loss_keys
+            if keys is None:
+                keys = [key for key in out.keys() if isinstance(key, str) and key.startswith("loss_")]
+        else:  # a critic-only update (policy_delay > 1): the actor, its points and alpha are not touched
+            loss_qvalue, _ = self.loss.qvalue_loss(batch)
+            out, keys = TensorDict({"loss_qvalue": loss_qvalue}), ["loss_qvalue"]
         total = sum(out.get(key) for key in keys if out.get(key, None) is not None)
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
@@ -159,10 +182,11 @@ class SACUpdate:
         return out
 
     def state_dict(self) -> dict:
-        return {"optimizer": self.optimizer.state_dict()}
+        return {"optimizer": self.optimizer.state_dict(), "num_updates": self.num_updates}
 
     def load_state_dict(self, state: dict) -> None:
         self.optimizer.load_state_dict(state["optimizer"])
+        self.num_updates = int(state.get("num_updates", 0))  # older checkpoints: no policy delay to phase
 
 
 def _learned(param) -> bool:
