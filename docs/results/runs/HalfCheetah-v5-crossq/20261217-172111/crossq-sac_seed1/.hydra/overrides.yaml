@@ -1,0 +1,3 @@
+- estimator=sac
+- seed=1
+- experiment=cpu_study_crossq

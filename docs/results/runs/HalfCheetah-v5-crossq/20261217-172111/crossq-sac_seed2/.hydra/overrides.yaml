@@ -1,0 +1,3 @@
+- estimator=sac
+- seed=2
+- experiment=cpu_study_crossq
