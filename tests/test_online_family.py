@@ -83,6 +83,7 @@ def test_loss_groups_carry_the_published_settings():
         (["loss=crossq", "loss.batch_renorm_momentum=0"], "loss.batch_renorm_momentum must be a finite number > 0"),
         (["loss=tqc", "loss.top_quantiles_to_drop_per_net=25"], "drops every quantile of a critic"),
         (["optim.adam_betas=[0.9,1.5]"], "optim.adam_betas must be two numbers in [0, 1)"),
+        (["loss=crossq", "estimator=sac", "compile.cudagraphs=true"], "loss.policy_delay=3 alternates critic-only"),
     ],
 )
 def test_bad_loss_settings_are_refused_with_what_is_accepted(overrides, message):

@@ -399,6 +399,12 @@ def check_online_config(cfg) -> None:
         )
     if comp.cudagraphs and cfg.estimator.base_level == ADAPTIVE:
         c.fail("compile.cudagraphs=true needs a fixed estimator.base_level (adaptive b changes shapes).")
+    delay = cfg.loss.get("policy_delay", 1)
+    if comp.cudagraphs and isinstance(delay, int) and delay > 1:
+        c.fail(
+            f"compile.cudagraphs=true captures one update, but loss.policy_delay={delay} alternates "
+            "critic-only and full updates; use loss.policy_delay=1 or compile.cudagraphs=false."
+        )
     c.raise_if_any()
     dev = resolve_device(cfg.device)
     if comp.cudagraphs and dev.type != "cuda":
