@@ -129,6 +129,27 @@ def test_the_loss_is_torchrls_and_the_update_steps_what_it_has(algo, loss_class,
     assert (make_scheduler(cfg, loss) is not None) == (loss_class is ATQCQLLoss)  # eq. 11 drives ATQ-CQL
 
 
+def test_atq_cql_resolves_the_recipes_actor_critic_dtype_like_atq():
+    """``loss.actor_critic_dtype=auto`` means the same for ATQ-CQL as for ATQ on the SAC-N backbone."""
+    from torchrl.data import Bounded
+
+    from torchrl_atq.recipes.models import resolve_actor_critic_dtype
+
+    specs = {"obs_dim": 17, "action_dim": 6, "action_spec": Bounded(-torch.ones(6), torch.ones(6), (6,))}
+    losses = {}
+    for algo in ("cql", "atq"):
+        cfg = _cfg(f"algo={algo}", "estimator=atq", "loss.actor_critic_dtype=auto", *TINY[1:])
+        losses[algo] = make_loss_module(cfg, *make_models(cfg, specs), specs=specs)
+    assert type(losses["cql"]) is ATQCQLLoss
+    want = resolve_actor_critic_dtype("auto", "cpu")
+    assert (
+        losses["cql"].actor_critic_dtype
+        == losses["atq"].actor_critic_dtype
+        == (None if want is None else getattr(torch, want))
+    )
+    assert losses["cql"].sampler.max_level == losses["atq"].sampler.max_level == 3
+
+
 @pytest.mark.parametrize("algo", ["cql", "iql", "bc", "cql-atq"])
 def test_baseline_trains_and_resumes_exactly(tmp_path, cheetah_file, algo):
     name, _, estimator = algo.partition("-")  # cql-atq: algo=cql estimator=atq (ATQCQLLoss)

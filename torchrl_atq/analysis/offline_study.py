@@ -35,6 +35,7 @@ from torchrl_atq.analysis.study import (
     StudyError,
     _finished_record,
     _slug,
+    eval_curve,
     find_runs,
     improvement_intervals,
     iqm_intervals,
@@ -119,16 +120,15 @@ def load_offline_run(run: Path) -> dict:
         )
     counters, evals = record
     evals = [e for e in evals if e.get("normalized_score") is not None]
-    if len(evals) < 2:
-        raise StudyError(
-            f"run {str(run)!r} has {len(evals)} evaluation(s) with a normalized score; the curves and "
-            "the mean over training need at least 2 (eval.interval_updates > 0)."
-        )
-    updates = np.array([float(e["updates"]) for e in evals])
-    scores = np.array([float(e["normalized_score"]) for e in evals])
-    if not np.all(np.isfinite(scores)):
-        raise StudyError(f"run {str(run)!r} has non-finite normalized scores: {scores.tolist()}.")
-    area = np.trapezoid if hasattr(np, "trapezoid") else np.trapz
+    updates, scores, auc = eval_curve(
+        run,
+        evals,
+        "updates",
+        "normalized_score",
+        too_few=" with a normalized score; the curves and the mean over training need at least 2 "
+        "(eval.interval_updates > 0).",
+        values_name="normalized scores",
+    )
     summary, cfg, flat = rec["summary"], rec["cfg"], rec["config"]
     points = summary.get("mean_points_per_update")
     return {
@@ -142,7 +142,7 @@ def load_offline_run(run: Path) -> dict:
         "mean_points_per_update": None if points is None else float(points),
         "wall_s": counters["elapsed_s"],
         "final_return": float(summary["final_return"]),
-        "auc_normalized_score": float(area(scores, updates) / (updates[-1] - updates[0])),
+        "auc_normalized_score": auc,
         "best_normalized_score": float(scores.max()),
         "num_evals": len(evals),
         "final_episodes": summary.get("final_episodes"),

@@ -37,6 +37,7 @@ __all__ = [
     "aggregate",
     "aggregates",
     "arm_label",
+    "eval_curve",
     "check_runs",
     "find_runs",
     "improvement_intervals",
@@ -185,6 +186,26 @@ def _finished_record(record: dict, total: int, unit: str = "frames"):
     return counters, evals
 
 
+def eval_curve(run: Path, evals: list[dict], step_key: str, value_key: str, *, too_few: str, values_name: str):
+    """``(steps, values, area)`` of a run's evaluation curve (``step_key`` against ``value_key`` of each
+    evaluation row): the area is the trapezoid over the steps divided by their span, i.e. the mean value
+    over training. Refuses fewer than two evaluations (``too_few`` ends that message) and non-finite
+    values (named ``values_name``).
+
+    Examples:
+        >>> eval_curve(Path("r"), [{"t": 0, "v": 0.0}, {"t": 10, "v": 2.0}], "t", "v", too_few=".", values_name="v")[2]
+        1.0
+    """
+    if len(evals) < 2:
+        raise StudyError(f"run {str(run)!r} has {len(evals)} evaluation(s){too_few}")
+    steps = np.array([float(e[step_key]) for e in evals])
+    values = np.array([float(e[value_key]) for e in evals])
+    if not np.all(np.isfinite(values)):
+        raise StudyError(f"run {str(run)!r} has non-finite {values_name}: {values.tolist()}.")
+    area = np.trapezoid if hasattr(np, "trapezoid") else np.trapz
+    return steps, values, float(area(values, steps) / (steps[-1] - steps[0]))
+
+
 def load_run(run: Path) -> dict:
     """One run's identity, settings, evaluation history and counters (see the module docstring).
 
@@ -229,16 +250,14 @@ def load_run(run: Path) -> dict:
                 f"<sweep dir> prints the command), or leave it out."
             )
         evals = [e for e in counters.get("evaluations", []) if "return" in e and "frames" in e]
-    if len(evals) < 2:
-        raise StudyError(
-            f"run {str(run)!r} has {len(evals)} evaluation(s); the area under "
-            "the return curve needs at least 2 (eval.interval_frames > 0)."
-        )
-    frames = np.array([float(e["frames"]) for e in evals])
-    returns = np.array([float(e["return"]) for e in evals])
-    if not np.all(np.isfinite(returns)):
-        raise StudyError(f"run {str(run)!r} has non-finite evaluation returns: {returns.tolist()}.")
-    area = np.trapezoid if hasattr(np, "trapezoid") else np.trapz
+    frames, returns, auc = eval_curve(
+        run,
+        evals,
+        "frames",
+        "return",
+        too_few="; the area under the return curve needs at least 2 (eval.interval_frames > 0).",
+        values_name="evaluation returns",
+    )
     scalars = rec["scalars"]
     step = int(counters["frames"])
     cum, upd = scalars.get("train_cum_points", []), scalars.get("train_updates", [])
@@ -261,7 +280,7 @@ def load_run(run: Path) -> dict:
         "frames": step,
         "updates": int(counters["updates"]),
         "final_eval_return": float(returns[-1]),
-        "auc_eval_return": float(area(returns, frames) / (frames[-1] - frames[0])),
+        "auc_eval_return": auc,
         "best_eval_return": float(returns.max()),
         "num_evals": len(evals),
         "mean_points_per_update": float(c) / float(u),

@@ -35,7 +35,7 @@ import torch
 from torchrl.modules import MLP, ValueOperator
 from torchrl.objectives import BCLoss, CQLLoss, IQLLoss
 
-from torchrl_atq.recipes.models import _activation, make_seeded_sampler
+from torchrl_atq.recipes.models import _activation, actor_term_kwargs, shared_point_settings
 from torchrl_atq.sac_family import ATQCQLLoss
 
 __all__ = [
@@ -97,24 +97,8 @@ def make_baseline_loss(cfg, actor, qvalue, *, obs_dim: int, device: torch.device
     if algo.name == "bc":
         return BCLoss(actor)
     if algo.name == "cql":
-        est = cfg.estimator
-        atq = {}  # CQLLoss, or with another estimator ATQCQLLoss: CQL with the shared-point actor term
-        if est.kind != "sac":
-            adaptive = est.base_level == "adaptive"
-            atq["sampler"] = make_seeded_sampler(
-                estimator=est.kind,
-                max_level=int(est.max_level),
-                base_level=None if adaptive else int(est.base_level),
-                scramble=est.scramble,
-                level_decay=est.level_decay,
-                seed=cfg.get("seed"),
-                device=device,
-            )
-            atq.update(
-                actor_critic_call=cfg.loss.actor_critic_call,
-                actor_critic_dtype=cfg.loss.actor_critic_dtype,
-                actor_chunk_rows=cfg.loss.actor_chunk_rows,
-            )
+        # CQLLoss, or with another estimator ATQCQLLoss: CQL with the recipe's shared-point actor term
+        atq = {} if cfg.estimator.kind == "sac" else actor_term_kwargs(**shared_point_settings(cfg), device=device)
         loss = (ATQCQLLoss if atq else CQLLoss)(
             actor,
             qvalue,

@@ -41,7 +41,7 @@ from .baselines import BASELINE_ALGOS, make_baseline_loss, update_loss_keys
 from .config import ADAPTIVE
 from .envs import make_env
 from .logging import make_logger
-from .models import make_atq_loss, make_sac_models
+from .models import make_atq_loss, make_sac_models, shared_point_settings
 from .update import SACUpdate
 
 __all__ = [
@@ -89,8 +89,6 @@ def make_loss_module(cfg: DictConfig, actor, qvalue, device: torch.device | str 
     if algo is not None and algo.name in BASELINE_ALGOS:
         obs_dim = None if specs is None else specs["obs_dim"]
         return make_baseline_loss(cfg, actor, qvalue, obs_dim=obs_dim, device=device)
-    est = cfg.estimator
-    adaptive = est.base_level == ADAPTIVE
     name = (cfg.get("loss") or {}).get("name", "sac")
     family = {}  # the online loss=crossq|tqc: ATQCrossQLoss / ATQTQCLoss with their own settings
     if name == "tqc":
@@ -100,19 +98,11 @@ def make_loss_module(cfg: DictConfig, actor, qvalue, device: torch.device | str 
         qvalue,
         loss_name=name,
         **family,
-        estimator=est.kind,
-        max_level=int(est.max_level),
-        base_level=None if adaptive else int(est.base_level),
-        scramble=est.scramble,
-        level_decay=est.level_decay,
+        **shared_point_settings(cfg),  # estimator, sampler seed, critic-call settings
         num_qvalue_nets=int(cfg.network.num_qvalue_nets),
         alpha_init=cfg.optim.alpha_init,
         gamma=cfg.optim.gamma,
-        seed=cfg.seed,
         deactivate_vmap=cfg.loss.deactivate_vmap,
-        actor_critic_call=cfg.loss.actor_critic_call,
-        actor_critic_dtype=cfg.loss.actor_critic_dtype,
-        actor_chunk_rows=cfg.loss.actor_chunk_rows,
         device=device,
     )
 

@@ -29,11 +29,13 @@ from torchrl_atq.sampler import SobolNormalSampler
 __all__ = [
     "ACTIVATIONS",
     "LOSS_NAMES",
+    "actor_term_kwargs",
     "has_native_bf16",
     "make_atq_loss",
     "make_sac_models",
     "make_seeded_sampler",
     "resolve_actor_critic_dtype",
+    "shared_point_settings",
 ]
 
 #: the online recipe's ``loss=`` choices (conf/loss/*.yaml)
@@ -186,6 +188,74 @@ def make_seeded_sampler(
     )
 
 
+def actor_term_kwargs(
+    *,
+    estimator: str = "atq",
+    max_level: int = 10,
+    base_level: int | None = None,
+    scramble: str = "owen",
+    level_decay: float = 1.0,
+    seed: int | None = None,
+    actor_critic_call: str = "auto",
+    actor_critic_dtype: str | None = None,
+    actor_chunk_rows: int | str | None = "auto",
+    device: torch.device | str = "cpu",
+) -> dict:
+    """The keywords of the shared-point actor term for any ATQ loss of a recipe
+    (:class:`~torchrl_atq.actor_term.SharedPointActorTerm`): the :func:`make_seeded_sampler`, the
+    critic-call path, ``actor_critic_dtype`` resolved on ``device`` (:func:`resolve_actor_critic_dtype`)
+    and the chunk rows. :func:`make_atq_loss` and the offline ATQ-CQL loss both take them from here.
+
+    Examples:
+        >>> kw = actor_term_kwargs(max_level=4, base_level=2, seed=0, actor_critic_dtype="auto")
+        >>> sorted(kw), kw["sampler"].base_level
+        (['actor_chunk_rows', 'actor_critic_call', 'actor_critic_dtype', 'sampler'], 2)
+    """
+    sampler = make_seeded_sampler(
+        estimator=estimator,
+        max_level=max_level,
+        base_level=base_level,
+        scramble=scramble,
+        level_decay=level_decay,
+        seed=seed,
+        device=device,
+    )
+    return {
+        "sampler": sampler,
+        "actor_critic_call": actor_critic_call,
+        "actor_critic_dtype": resolve_actor_critic_dtype(actor_critic_dtype, device),
+        "actor_chunk_rows": actor_chunk_rows,
+    }
+
+
+def shared_point_settings(cfg) -> dict:
+    """The :func:`actor_term_kwargs` of a recipe config: ``cfg.estimator`` (an adaptive base level starts
+    at ``M - 1``: ``base_level=None``), ``cfg.loss``'s critic-call settings and ``cfg.seed``.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"seed": 3, "estimator": {"kind": "atq", "max_level": 4,
+        ...     "base_level": "adaptive", "scramble": "owen", "level_decay": 1.0},
+        ...     "loss": {"actor_critic_call": "auto", "actor_critic_dtype": None, "actor_chunk_rows": "auto"}})
+        >>> shared_point_settings(cfg)["base_level"], shared_point_settings(cfg)["seed"]
+        (None, 3)
+    """
+    from torchrl_atq.recipes.config import ADAPTIVE  # config imports this module (ACTIVATIONS)
+
+    est, loss = cfg.estimator, cfg.loss
+    return {
+        "estimator": est.kind,
+        "max_level": int(est.max_level),
+        "base_level": None if est.base_level == ADAPTIVE else int(est.base_level),
+        "scramble": est.scramble,
+        "level_decay": est.level_decay,
+        "seed": cfg.seed,
+        "actor_critic_call": loss.actor_critic_call,
+        "actor_critic_dtype": loss.actor_critic_dtype,
+        "actor_chunk_rows": loss.actor_chunk_rows,
+    }
+
+
 def make_atq_loss(
     actor,
     qvalue,
@@ -220,23 +290,22 @@ def make_atq_loss(
     evaluations (see :class:`~torchrl_atq.loss.ATQSACLoss`); ``actor_critic_dtype="auto"`` is
     :func:`resolve_actor_critic_dtype` on ``device``.
     """
-    sampler = make_seeded_sampler(
-        estimator=estimator,
-        max_level=max_level,
-        base_level=base_level,
-        scramble=scramble,
-        level_decay=level_decay,
-        seed=seed,
-        device=device,
-    )
     common = {
-        "sampler": sampler,
+        **actor_term_kwargs(
+            estimator=estimator,
+            max_level=max_level,
+            base_level=base_level,
+            scramble=scramble,
+            level_decay=level_decay,
+            seed=seed,
+            actor_critic_call=actor_critic_call,
+            actor_critic_dtype=actor_critic_dtype,
+            actor_chunk_rows=actor_chunk_rows,
+            device=device,
+        ),
         "num_qvalue_nets": num_qvalue_nets,
         "alpha_init": alpha_init,
         "deactivate_vmap": deactivate_vmap,
-        "actor_critic_call": actor_critic_call,
-        "actor_critic_dtype": resolve_actor_critic_dtype(actor_critic_dtype, device),
-        "actor_chunk_rows": actor_chunk_rows,
         **family_kwargs,
     }
     if loss_name == "sac":
