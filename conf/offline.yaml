@@ -21,6 +21,7 @@ seed: 0
 device: null          # null/auto: CUDA when available, else CPU
 num_threads: 1        # torch.set_num_threads on CPU; null leaves torch's default
 resume: null          # a run dir, its checkpoints/ dir or one checkpoint: continue that run
+restart: false        # true: start over in a run dir that holds a run (its records are moved to <run dir>/.restarted/<time>/)
 progress_bar: true
 
 env:                  # the Gymnasium env the policy is evaluated in

@@ -14,6 +14,7 @@ seed: 0
 device: null          # null/auto: CUDA when available, else CPU
 num_threads: 1        # torch.set_num_threads on CPU (1 was fastest on a loaded 2-core machine); null leaves torch's default
 resume: null          # path of a checkpoint dir, a checkpoints/ dir or a run dir: continue that run
+restart: false        # true: start over in a run dir that holds a run (its records are moved to <run dir>/.restarted/<time>/)
 progress_bar: true
 
 collector:

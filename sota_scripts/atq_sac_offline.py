@@ -80,6 +80,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         total=total,
         total_key="optim.num_updates",
     )
+    if run.already_finished:  # launched again in the run dir of a finished run: left as it is
+        return run.finished_summary()
     run.open_logger()
     print(dataset.summary(), f"| scores normalized by {ref_origin}: [{ref_min:g}, {ref_max:g}]", flush=True)
     sampler = getattr(loss, "sampler", None)  # the SAC-N family's point sets; None for CQL / IQL / BC

@@ -74,6 +74,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         total=cfg.collector.total_frames,
         total_key="collector.total_frames",
     )
+    if run.already_finished:  # launched again in the run dir of a finished run: left as it is
+        return run.finished_summary()
     run.open_logger(group=f"{cfg.env.name}-{est.kind}")
     collector = make_collector(cfg, actor, state.frames, device)  # the remaining frames only
     eval_env = make_eval_env(cfg, state.frames)

@@ -56,13 +56,14 @@ mean return at every evaluation with its CI (the curves). Writes, under ``--out`
   and base level over training: the paper's Fig. 6 analogue), ``diagnostics.png`` (alpha and entropy
   over training), ``wall.png`` (wall clock per arm), ``profiles.png`` (performance profiles).
 
-``resume`` prints one shell command per run of a sweep that has not reached its frames: ``resume=<run
-dir>`` for a run with a checkpoint, a fresh start in an emptied dir for one killed before its first
-checkpoint (its own Hydra overrides), and for every job of
-the sweep (``multirun.yaml``: ``hydra.sweeper.params`` and the command-line sweeps) that has no run
-directory yet. Run them two at a time: ``... | xargs -d '\n' -P 2 -I{} sh -c '{}'`` (``-d '\n'``: one
-command per line, quotes left to ``sh``; plain ``xargs`` would strip them and ``sh`` would then expand
-the ``${now:...}`` of a resume command).
+``resume`` prints one shell command per run of a sweep that has not reached its frames: the job's own
+launch command (its Hydra overrides) with ``hydra.run.dir=<its run dir>``, which continues a run from its
+latest checkpoint (a launch in a run dir that holds an unfinished run is its resume), ``restart=true``
+added for one killed before its first checkpoint (its records are moved to ``.restarted/``), and one for
+every job of the sweep (``multirun.yaml``: ``hydra.sweeper.params`` and the command-line sweeps) that has
+no run directory yet. Run them two at a time: ``... | xargs -d '\n' -P 2 -I{} sh -c '{}'`` (``-d '\n'``:
+one command per line, quotes left to ``sh``). Launching the whole sweep again with
+``hydra.sweep.dir=<its dir>`` does the same in one command.
 """
 
 from __future__ import annotations

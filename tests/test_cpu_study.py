@@ -241,7 +241,9 @@ def test_resume_prints_the_commands_that_finish_a_stopped_sweep(study, sweep, tm
     commands = study.resume_commands(stopped, python=sys.executable)
     assert len(commands) == 2
     resume, fresh = commands
-    assert f"resume={stopped / 'atq_seed1'}" in resume and "estimator=atq" in resume and "seed=1" in resume
+    # launching the job again in its run dir is its resume: no resume= and no restart
+    assert f"hydra.run.dir={stopped / 'atq_seed1'}" in resume and "estimator=atq" in resume and "seed=1" in resume
+    assert "resume=" not in resume and "restart=" not in resume
     assert "estimator=qmc" in fresh and "seed=1" in fresh and f"hydra.run.dir={stopped / 'qmc_seed1'}" in fresh
     assert "experiment=cpu_study_hopper" in fresh and "collector.total_frames=300" in fresh and "seed=0,1" not in fresh
 

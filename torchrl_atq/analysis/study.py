@@ -29,6 +29,7 @@ import numpy as np
 
 from torchrl_atq.analysis.runs import BOOKKEEPING_KEYS, AnalysisError, read_run, settings_of
 from torchrl_atq.analysis.runs import find_runs as _find_run_dirs
+from torchrl_atq.recipes.run_state import SKIPPED_RUN_PARTS
 
 __all__ = [
     "COLUMNS",
@@ -896,7 +897,13 @@ def _override_key(overrides) -> str:
 
 
 def resume_commands(sweep: Path, python: str = "python") -> list[str]:
-    """Shell commands that finish a sweep: one per unfinished run and per job never started."""
+    """Shell commands that finish a sweep: one per unfinished run and per job never started.
+
+    Each is the job's own launch command with ``hydra.run.dir=<its run dir>``: a launch in a run dir
+    that holds an unfinished run continues it from its latest checkpoint
+    (:func:`~torchrl_atq.recipes.relaunch.plan_launch`), so launching again is the resume. A run
+    killed before its first checkpoint gets ``restart=true`` (its records are moved aside, under
+    ``.restarted/``, and it starts over). Finished runs get no command."""
     from omegaconf import OmegaConf
 
     sweep = Path(sweep)
@@ -905,11 +912,11 @@ def resume_commands(sweep: Path, python: str = "python") -> list[str]:
     commands, seen = [], set()
     for cfg_path in sorted(sweep.rglob("config.yaml")):
         run = cfg_path.parent
-        if ".hydra" in run.parts or ".resume" in run.parts:
+        if any(part in run.parts for part in SKIPPED_RUN_PARTS):
             continue
         overrides_file = run / ".hydra" / "overrides.yaml"
         overrides = [str(o) for o in OmegaConf.load(overrides_file)] if overrides_file.is_file() else []
-        overrides = [o for o in overrides if not o.startswith("resume=")]
+        overrides = [o for o in overrides if o.partition("=")[0] not in ("resume", "restart")]
         rec = read_run(run)
         unit, total, script = run_length(rec)
         seen.add(_override_key(overrides))
@@ -923,14 +930,8 @@ def resume_commands(sweep: Path, python: str = "python") -> list[str]:
                 f"run {str(run)!r} is unfinished but has no .hydra/overrides.yaml to rebuild its "
                 "command from; continue it by hand with resume=<run dir> and its settings."
             )
-        if step is not None:  # continue from the checkpoint; Hydra's own files of the session go to .resume/
-            extra = [f"resume={run}", f"hydra.run.dir={run}/.resume/" + "${now:%Y%m%d-%H%M%S}"]
-            commands.append(" ".join([python, script, *map(shlex.quote, overrides + extra)]))
-        else:  # killed before its first checkpoint: nothing to continue, start it again in a clean dir
-            commands.append(
-                f"rm -rf {shlex.quote(str(run))} && "
-                + " ".join([python, script, *map(shlex.quote, overrides + [f"hydra.run.dir={run}"])])
-            )
+        extra = [f"hydra.run.dir={run}"] if step is not None else ["restart=true", f"hydra.run.dir={run}"]
+        commands.append(" ".join([python, script, *map(shlex.quote, overrides + extra)]))
     fixed, jobs, subdir = _sweep_jobs(sweep)
     script = _sweep_script(sweep)
     for job in jobs:

@@ -50,6 +50,8 @@ import torch
 
 __all__ = [
     "CheckpointError",
+    "hand_over_to_requeue",
+    "preempt_signal",
     "Checkpointer",
     "find_checkpoint",
     "get_rng_state",
@@ -321,13 +323,45 @@ def _json_safe(d: Mapping) -> dict:
 
 
 # ---------------------------------------------------------------------------------------- signals
-class GracefulInterrupt:
-    """Turns SIGTERM and the first Ctrl-C (SIGINT) into a flag the training loop polls.
+def preempt_signal() -> signal.Signals:
+    """The signal a scheduler sends before a time limit or a preemption: submitit's
+    ``SUBMITIT_PREEMPT_SIGNAL`` (default ``USR2``, the one SLURM sends with ``--signal=USR2@<delay>``)."""
+    name = os.environ.get("SUBMITIT_PREEMPT_SIGNAL", "USR2")
+    sig = getattr(signal, name if name.startswith("SIG") else f"SIG{name}", None)
+    if not isinstance(sig, signal.Signals):
+        raise ValueError(f"SUBMITIT_PREEMPT_SIGNAL={name!r} is not a signal name (e.g. USR2, USR1).")
+    return sig
 
-    Inside the ``with`` block, a SIGTERM or a first SIGINT sets :attr:`requested` (and
-    :attr:`signal_name`); the loop then checkpoints at the end of its current iteration and
-    stops. A second Ctrl-C raises ``KeyboardInterrupt`` at once. The previous handlers are
-    restored on exit. Only installed in the main thread (elsewhere it is a no-op flag).
+
+def requeue_signals() -> tuple[str, ...]:
+    """The names of the signals after which a job inside submitit is requeued: SIGTERM (a preemption)
+    and :func:`preempt_signal` (a time limit, or a preemption where SLURM sends it)."""
+    return ("SIGTERM", preempt_signal().name)
+
+
+def hand_over_to_requeue(signal_name: str | None) -> None:
+    """After a run stopped by ``signal_name`` has checkpointed: if that was SIGTERM or the preemption
+    signal and a Python handler for the preemption signal is installed (submitit's
+    ``checkpoint_and_try_requeue`` inside a submitit job), call it: submitit then calls the launcher's
+    ``checkpoint()`` (hydra-submitit-launcher: resubmit the same job), requeues the job and exits the
+    process. Returns (doing nothing) anywhere else."""
+    if signal_name not in requeue_signals():
+        return
+    sig = preempt_signal()
+    handler = signal.getsignal(sig)
+    if callable(handler):
+        handler(sig, None)
+
+
+class GracefulInterrupt:
+    """Turns SIGTERM, the preemption signal (SIGUSR2, see :func:`preempt_signal`) and the first Ctrl-C
+    (SIGINT) into a flag the training loop polls.
+
+    Inside the ``with`` block, one of these signals sets :attr:`requested` (and :attr:`signal_name`);
+    the loop then checkpoints at its next update boundary and stops. A second Ctrl-C raises
+    ``KeyboardInterrupt`` at once. The previous handlers (inside a submitit job, submitit's own) are
+    restored on exit, and :func:`hand_over_to_requeue` passes a SIGTERM or preemption stop on to
+    submitit's requeue handler. Only installed in the main thread (elsewhere it is a no-op flag).
 
     Examples:
         >>> import os, signal
@@ -335,6 +369,10 @@ class GracefulInterrupt:
         ...     os.kill(os.getpid(), signal.SIGTERM)
         ...     stop.requested, stop.signal_name
         (True, 'SIGTERM')
+        >>> with GracefulInterrupt() as stop:
+        ...     os.kill(os.getpid(), signal.SIGUSR2)
+        ...     stop.signal_name
+        'SIGUSR2'
     """
 
     def __init__(self) -> None:
@@ -352,7 +390,7 @@ class GracefulInterrupt:
         import threading
 
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGTERM, signal.SIGINT):
+            for sig in {signal.SIGTERM, signal.SIGINT, preempt_signal()}:
                 self._previous[sig] = signal.signal(sig, self._handler)
         return self
 

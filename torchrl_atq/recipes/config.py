@@ -216,6 +216,9 @@ def check_run_config(cfg, c: Checker) -> None:
     """The keys the online and offline recipes share: ``seed``, ``num_threads``, the ``env`` group,
     ``loss.*`` and ``logger.backend`` (whose package must be installed)."""
     c.integer("seed", cfg.seed, 0)
+    restart = cfg.get("restart", False)
+    if c.choice("restart", restart, (True, False)) and restart and cfg.resume:
+        c.fail(f"restart=true starts a run over; it cannot be combined with resume={cfg.resume!r} (choose one).")
     if cfg.num_threads is not None:
         c.integer("num_threads", cfg.num_threads, 1)
     check_env_name(c, "env.name", cfg.env.name)
@@ -414,6 +417,7 @@ def check_online_config(cfg) -> None:
 #: config keys a resumed run may change (everything else must match the checkpoint)
 RESUMABLE_CHANGES = (
     "resume",
+    "restart",
     "device",
     "num_threads",
     "progress_bar",

@@ -41,18 +41,23 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from .checkpoint import Checkpointer
+from .checkpoint import Checkpointer, CheckpointError, hand_over_to_requeue, read_manifest
 from .factories import make_run_logger
 from .logging import close_logger, log_metrics
+from .relaunch import RESTARTED_DIR, RunDirError, current_job_id, plan_launch
 from .run_state import EXIT_INTERRUPTED, RunState, prepare_process, resolve_run_dir
 
 __all__ = ["RunContext", "exit_if_interrupted"]
 
 
 def exit_if_interrupted(summary: Mapping[str, Any]) -> None:
-    """End the process with :data:`~torchrl_atq.recipes.run_state.EXIT_INTERRUPTED` (75, resumable)
-    when the run of ``summary`` stopped before its end; a recipe's Hydra ``main`` calls it last."""
+    """End the process when the run of ``summary`` stopped before its end; a recipe's Hydra ``main``
+    calls it last. Inside a submitit job stopped by its preemption / time-limit signal or SIGTERM, the
+    job is handed to submitit's own checkpoint-and-requeue handler (the requeued job continues from
+    the checkpoint just written, see :mod:`~torchrl_atq.recipes.relaunch`); otherwise the exit status is
+    :data:`~torchrl_atq.recipes.run_state.EXIT_INTERRUPTED` (75, resumable)."""
     if not summary["finished"]:
+        hand_over_to_requeue(summary.get("interrupted"))  # returns only where no submitit handler is installed
         raise SystemExit(EXIT_INTERRUPTED)
 
 
@@ -65,13 +70,19 @@ class RunContext:
     Args:
         cfg: the run's Hydra config (``device``, ``num_threads``, ``seed``, ``resume``,
             ``checkpoint.keep`` and ``logger.*`` are read here).
-        run_dir: where a new run writes; with ``cfg.resume`` the run continues in the directory
+        run_dir: where the run writes; with ``cfg.resume`` the run continues in the directory
             of the checkpoint it names instead (:func:`~torchrl_atq.recipes.run_state.resolve_run_dir`).
+            Without it, a ``run_dir`` that already holds a run is continued from its latest checkpoint,
+            left as it is if finished, or refused if it has records but no usable checkpoint;
+            ``cfg.restart`` (default false) moves its records aside and starts over
+            (:func:`~torchrl_atq.recipes.relaunch.plan_launch`).
         unit: what the run's step counts, ``"frames"`` (online) or ``"updates"`` (offline).
 
     Attributes:
         device (torch.device): where the run trains.
         run_dir (Path), resume_from (Path or None): the directory and the checkpoint resumed from.
+        already_finished (bool): the run dir holds this run, finished: after :meth:`restore` the script
+            returns :meth:`finished_summary` and trains nothing.
         state (RunState): counters, clock and evaluations (checkpointed).
         logger: the TorchRL logger once :meth:`open_logger` ran (``None`` for backend none).
     """
@@ -80,6 +91,17 @@ class RunContext:
         self.cfg = cfg
         self.device = prepare_process(cfg.device, cfg.num_threads, cfg.seed)
         self.run_dir, self.resume_from = resolve_run_dir(cfg.resume, run_dir)
+        self.relaunched = False  # continuing the run found in run_dir, without resume=
+        self.already_finished = False
+        self._finished_ckpt: Path | None = None
+        if self.resume_from is None:
+            plan = plan_launch(self.run_dir, restart=bool(cfg.get("restart", False)), job_id=current_job_id())
+            if plan.moved_to is not None:
+                print(f"restart=true: the earlier run's records were moved to {plan.moved_to}", flush=True)
+            if plan.kind == "finished" and plan.checkpoint is None:
+                self.already_finished = True  # committed records, no checkpoints: nothing to compare
+            elif plan.checkpoint is not None:
+                self.resume_from, self.relaunched = plan.checkpoint, True
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.state = RunState(unit=unit)
         self.logger = None
@@ -111,13 +133,61 @@ class RunContext:
         self.checkpointer = Checkpointer(
             self.run_dir / "checkpoints", metadata=dict(metadata), keep=self.cfg.checkpoint.keep
         )
+        if self.already_finished:
+            return
+        if self.relaunched:
+            manifest = read_manifest(self.resume_from)
+            try:
+                self.checkpointer.check_metadata(manifest)
+            except CheckpointError as err:
+                raise RunDirError(
+                    f"{str(self.run_dir)!r} already holds another run: {err} Launch into another run dir, or "
+                    f"start over there with restart=true (its records are moved to {RESTARTED_DIR}/<time>/)."
+                ) from None
+            if int(manifest["step"]) >= total:
+                self.already_finished, self._finished_ckpt = True, self.resume_from
+                self.resume_from = None
+                return
         if self.resuming:
-            self.state.load(
-                self.checkpointer, self.resume_from, self._objects, buffers=buffers, total=total, total_key=total_key
-            )
+            try:
+                self.state.load(
+                    self.checkpointer,
+                    self.resume_from,
+                    self._objects,
+                    buffers=buffers,
+                    total=total,
+                    total_key=total_key,
+                )
+            except CheckpointError as err:
+                if not self.relaunched:
+                    raise
+                raise RunDirError(
+                    f"Launched again in {str(self.run_dir)!r}, whose latest checkpoint cannot be continued: {err} "
+                    f"Nothing was written. Or start over with restart=true (its records are moved to "
+                    f"{RESTARTED_DIR}/<time>/)."
+                ) from None
             detail = "".join(f", {name} {len(buf)}" for name, buf in (buffers or {}).items())
-            print(f"Resumed {self.resume_from} at {self.state.step} {self.state.unit}{detail}", flush=True)
+            again = " (launched again in its run dir: it continues)" if self.relaunched else ""
+            print(f"Resumed {self.resume_from} at {self.state.step} {self.state.unit}{detail}{again}", flush=True)
         (self.run_dir / "config.yaml").write_text(OmegaConf.to_yaml(self.cfg, resolve=True))
+
+    def finished_summary(self) -> dict:
+        """For an :attr:`already_finished` run: say so (one line) and return its ``summary.json``,
+        untouched (a minimal one if it has none)."""
+        summary = None
+        try:
+            summary = json.loads((self.run_dir / "summary.json").read_text())
+        except (OSError, json.JSONDecodeError):
+            pass
+        if not isinstance(summary, dict):
+            step = read_manifest(self._finished_ckpt)["step"] if self._finished_ckpt is not None else None
+            summary = {"finished": True, "run_dir": str(self.run_dir), self.state.unit: step}
+        print(
+            f"Already finished: {self.run_dir} ({summary.get(self.state.unit)} {self.state.unit}); left as it is "
+            "(restart=true starts it over).",
+            flush=True,
+        )
+        return summary
 
     def open_logger(self, group: str | None = None):
         """Open the run's logger (:func:`~torchrl_atq.recipes.factories.make_run_logger`); on a resume,
@@ -167,7 +237,7 @@ class RunContext:
         if interrupted is not None:
             print(
                 f"Stopped by {interrupted} at {state.step} {state.unit}; checkpoint {checkpoint}. "
-                f"Continue with: resume={self.run_dir}",
+                f"Continue with the same command in the same run dir, or with: resume={self.run_dir}",
                 flush=True,
             )
         elif done is not None:

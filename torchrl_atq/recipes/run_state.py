@@ -48,11 +48,22 @@ from torchrl_atq.recipes.checkpoint import Checkpointer, CheckpointError, find_c
 from torchrl_atq.recipes.config import resolve_device
 from torchrl_atq.recipes.logging import truncate_csv_logs
 
-__all__ = ["EXIT_INTERRUPTED", "RunState", "find_run_dirs", "prepare_process", "resolve_run_dir", "seed_everything"]
+__all__ = [
+    "EXIT_INTERRUPTED",
+    "SKIPPED_RUN_PARTS",
+    "RunState",
+    "find_run_dirs",
+    "prepare_process",
+    "resolve_run_dir",
+    "seed_everything",
+]
 
 #: exit status of a run stopped early with a checkpoint (EX_TEMPFAIL: resumable)
 EXIT_INTERRUPTED = 75
 UNITS = ("frames", "updates")
+#: folders inside a run dir that hold no run of their own: Hydra's copies, the earlier sessions' Hydra
+#: files of resumed runs, and the records that ``restart=true`` moved aside
+SKIPPED_RUN_PARTS = (".hydra", ".resume", ".restarted")
 #: version of :meth:`RunState.state_dict`'s layout (bumped when a field changes meaning)
 STATE_VERSION = 1
 _OLDER_CODE = (
@@ -100,7 +111,7 @@ def resolve_run_dir(resume: str | os.PathLike | None, run_dir: str | os.PathLike
 def find_run_dirs(paths, is_run) -> list[Path]:
     """The run directories under ``paths``: each path itself if it holds a ``config.yaml``, else every
     folder below it that does, kept where ``is_run(folder)`` is true; Hydra's ``.hydra/`` copies and
-    ``.resume`` folders are skipped, duplicates dropped. Raises FileNotFoundError naming a path that
+    ``.resume`` and ``.restarted`` folders are skipped, duplicates dropped. Raises FileNotFoundError naming a path that
     does not exist; an empty list means no run was found (the caller says what a run holds).
 
     Examples:
@@ -117,7 +128,7 @@ def find_run_dirs(paths, is_run) -> list[Path]:
             raise FileNotFoundError(f"{str(p)!r} does not exist (give run directories or a folder that holds them).")
         found = [p] if (p / "config.yaml").is_file() else [c.parent for c in sorted(p.rglob("config.yaml"))]
         for run in found:
-            if ".hydra" in run.parts or ".resume" in run.parts or run in runs:
+            if any(part in run.parts for part in SKIPPED_RUN_PARTS) or run in runs:
                 continue
             if is_run(run):
                 runs.append(run)

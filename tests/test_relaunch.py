@@ -1,0 +1,330 @@
+"""Launching a run again never loses or mixes records: real runs, real signals, both recipes, and
+Hydra's submitit launcher (``submitit_local``: the pickling, job and requeue machinery SLURM uses).
+
+* a finished run launched again is left as it is (exit 0, one line);
+* a run stopped by SIGTERM / SIGUSR2 and launched again with the same command continues from its
+  checkpoint: every evaluation exactly once, no frames or updates lost;
+* a run dir with records but no usable checkpoint is refused (``restart=true`` moves them aside);
+* a submitit job stopped mid-run by the scheduler's signals is requeued by submitit and finishes in
+  its own run dir; the same sweep launched again leaves every record as it was.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from torchrl_atq.recipes.checkpoint import read_manifest
+from torchrl_atq.recipes.relaunch import RESTARTED_DIR, RunDirError
+from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED
+
+ROOT = Path(__file__).resolve().parents[1]
+ONLINE = ROOT / "sota_scripts" / "atq_sac_online.py"
+OFFLINE = ROOT / "sota_scripts" / "atq_sac_offline.py"
+
+pytestmark = pytest.mark.slow
+
+# a tiny online run: InvertedPendulum, updates from frame 100, an evaluation and a checkpoint every 100 frames
+TINY = [
+    "env=inverted_pendulum",
+    "collector.init_random_frames=100",
+    "collector.frames_per_batch=50",
+    "collector.max_episode_steps=200",
+    "replay_buffer.size=10000",
+    "optim.batch_size=16",
+    "network.num_cells=16",
+    "eval.interval_frames=100",
+    "eval.episodes=1",
+    "checkpoint.interval_frames=100",
+    "logger.log_interval_frames=50",
+    "progress_bar=false",
+    "estimator.max_level=4",
+    "num_threads=1",
+]
+
+
+def _env():
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env.update(HYDRA_FULL_ERROR="1", PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1")
+    return env
+
+
+def _launch(args, cwd, timeout=300):
+    return subprocess.run(
+        [sys.executable, *map(str, args)], capture_output=True, text=True, env=_env(), cwd=cwd, timeout=timeout
+    )
+
+
+def _evals(run_dir, unit="frames"):
+    return [json.loads(line)[unit] for line in (run_dir / "evaluations.jsonl").read_text().splitlines()]
+
+
+def _snapshot(run_dir):
+    """Every file of a run's records (not Hydra's own .hydra/ and job log) with its bytes."""
+    out = {}
+    for p in sorted(run_dir.rglob("*")):
+        rel = p.relative_to(run_dir)
+        if p.is_file() and rel.parts[0] != ".hydra" and p.suffix != ".log":
+            out[str(rel)] = p.read_bytes()
+    return out
+
+
+def _wait_for_text(path_glob, needle, proc=None, timeout=240):
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        for path in path_glob():
+            if path.is_file() and needle in path.read_text(errors="replace"):
+                return path
+        if proc is not None and proc.poll() is not None:
+            return None
+        time.sleep(0.2)
+    return None
+
+
+# ------------------------------------------------------------------------------------ online recipe
+def test_online_finished_run_launched_again_is_kept(tmp_path):
+    run_dir = tmp_path / "run"
+    cmd = [ONLINE, *TINY, "collector.total_frames=200", f"hydra.run.dir={run_dir}"]
+    first = _launch(cmd, tmp_path)
+    assert first.returncode == 0, first.stderr[-3000:]
+    assert _evals(run_dir) == [100, 200]
+    before = _snapshot(run_dir)
+    again = _launch(cmd, tmp_path)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "Already finished" in again.stdout
+    assert _snapshot(run_dir) == before  # not a byte of the records changed
+
+
+def test_online_sigterm_then_the_same_command_continues(tmp_path):
+    run_dir = tmp_path / "run"
+    cmd = [ONLINE, *TINY, "estimator=atq", "collector.total_frames=400", f"hydra.run.dir={run_dir}"]
+    log = tmp_path / "first.txt"
+    with open(log, "w") as f:
+        proc = subprocess.Popen([sys.executable, *map(str, cmd)], stdout=f, stderr=subprocess.STDOUT, env=_env())
+    try:
+        assert _wait_for_text(lambda: [log], "frames=200", proc), log.read_text()[-3000:]
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=120) == EXIT_INTERRUPTED, log.read_text()[-3000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    stopped_at = read_manifest(run_dir)["step"]
+    assert 200 <= stopped_at < 400
+    again = _launch(cmd, tmp_path)  # the same command, no resume=
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "launched again in its run dir" in again.stdout
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["finished"] and summary["frames"] == 400 and summary["replay_buffer_len"] == 400
+    assert summary["updates"] == 400 - 100 + 50  # one update per frame from the batch that reaches frame 100
+    assert _evals(run_dir) == [100, 200, 300, 400]  # each evaluation exactly once
+
+
+def test_online_records_without_checkpoint_are_refused_then_restarted(tmp_path):
+    """SIGKILL before the first checkpoint: a launch again refuses (nothing appended); restart=true
+    moves the records aside and runs anew."""
+    run_dir = tmp_path / "run"
+    cmd = [ONLINE, *TINY, "collector.total_frames=300", "checkpoint.interval_frames=0", f"hydra.run.dir={run_dir}"]
+    proc = subprocess.Popen(
+        [sys.executable, *map(str, cmd)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_env()
+    )
+    try:
+        assert _wait_for_text(lambda: [run_dir / "evaluations.jsonl"], "return", proc)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert not (run_dir / "checkpoints").exists() and _evals(run_dir) == [100]
+    before = _snapshot(run_dir)
+    refused = _launch(cmd, tmp_path)
+    assert refused.returncode != 0
+    assert "no checkpoint to continue from" in refused.stderr and "restart=true" in refused.stderr
+    assert _snapshot(run_dir) == before
+    restarted = _launch([*cmd, "restart=true"], tmp_path)
+    assert restarted.returncode == 0, restarted.stderr[-3000:]
+    moved = [p for p in (run_dir / RESTARTED_DIR).iterdir() if p.is_dir()]
+    assert len(moved) == 1 and f"moved to {moved[0]}" in restarted.stdout
+    assert _snapshot(moved[0]) == before  # the old records, intact
+    assert _evals(run_dir) == [100, 200, 300]
+
+
+def test_online_corrupt_checkpoint_and_another_config_are_refused(tmp_path):
+    import importlib.util
+
+    from hydra import compose, initialize_config_dir
+
+    spec = importlib.util.spec_from_file_location("atq_sac_online", ONLINE)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+
+    def train(*overrides):
+        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+            return script.train(compose("online", overrides=[*TINY, *overrides]), run_dir)
+
+    run_dir = tmp_path / "run"
+    train("collector.total_frames=200", "checkpoint.keep=3")
+    before = _snapshot(run_dir)
+    assert train("collector.total_frames=200")["frames"] == 200  # finished: kept
+    with pytest.raises(RunDirError, match=r"already holds another run: .*estimator.kind: checkpoint 'atq'"):
+        train("collector.total_frames=200", "estimator=sac")
+    assert _snapshot(run_dir) == before
+    latest = run_dir / "checkpoints" / "step_000000000200" / "state.pt"
+    latest.write_bytes(latest.read_bytes()[:100])  # a truncated latest checkpoint
+    before = _snapshot(run_dir)
+    with pytest.raises(RunDirError, match=r"cannot be continued: .*is corrupt.*restart=true"):
+        train("collector.total_frames=300")
+    assert _snapshot(run_dir) == before
+
+
+# ------------------------------------------------------------------------------------ offline recipe
+@pytest.fixture(scope="module")
+def cheetah_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("data") / "hc-random.hdf5"
+    proc = _launch(
+        [ROOT / "sota_scripts" / "make_dataset.py", "random", "--env", "HalfCheetah-v5", "--steps", "1200"]
+        + ["--out", path, "--seed", "1", "--num-envs", "1"],
+        cwd=path.parent,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return path
+
+
+OFFLINE_TINY = [
+    "dataset=local_halfcheetah_medium",
+    "network.num_cells=32",
+    "dataset.num_qvalue_nets=3",
+    "dataset.max_level=3",
+    "optim.batch_size=32",
+    "eval.episodes=1",
+    "eval.final_episodes=1",
+    "eval.max_steps=30",
+    "logger.log_interval_updates=5",
+    "progress_bar=false",
+    "eval.interval_updates=100",
+    "checkpoint.interval_updates=100",
+    "num_threads=1",
+]
+
+
+def test_offline_stop_relaunch_and_finished_relaunch(tmp_path, cheetah_file):
+    run_dir = tmp_path / "run"
+    cmd = [OFFLINE, *OFFLINE_TINY, f"dataset.path={cheetah_file}", "optim.num_updates=600", f"hydra.run.dir={run_dir}"]
+    log = tmp_path / "first.txt"
+    with open(log, "w") as f:
+        proc = subprocess.Popen([sys.executable, *map(str, cmd)], stdout=f, stderr=subprocess.STDOUT, env=_env())
+    try:
+        assert _wait_for_text(lambda: [run_dir / "evaluations.jsonl"], '"updates": 200', proc), log.read_text()[-3000:]
+        proc.send_signal(signal.SIGUSR2)  # what SLURM sends before a time limit (sbatch --signal=USR2@...)
+        assert proc.wait(timeout=120) == EXIT_INTERRUPTED, log.read_text()[-3000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert "Stopped by SIGUSR2" in log.read_text()
+    assert 200 <= read_manifest(run_dir)["step"] < 600
+    again = _launch(cmd, tmp_path)
+    assert again.returncode == 0, again.stderr[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["finished"] and summary["updates"] == 600
+    assert _evals(run_dir, "updates") == [100, 200, 300, 400, 500, 600]
+    before = _snapshot(run_dir)
+    third = _launch(cmd, tmp_path)
+    assert third.returncode == 0 and "Already finished" in third.stdout, third.stderr[-3000:]
+    assert _snapshot(run_dir) == before
+
+
+# ------------------------------------------------------------------------------------ submitit launcher
+SUBMITIT = [
+    "-m",
+    "hydra/launcher=submitit_local",
+    "hydra.launcher.timeout_min=10",
+    "seed=0,1",
+]
+
+
+def _sweep_runs(root):
+    return sorted(p.parent for p in root.rglob("config.yaml") if ".hydra" not in p.parts)
+
+
+def test_submitit_sweep_launched_again_keeps_both_records(tmp_path):
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    sweep = tmp_path / "sweep"
+    cmd = [ONLINE, *SUBMITIT, *TINY, "collector.total_frames=200", f"hydra.sweep.dir={sweep}"]
+    first = _launch(cmd, tmp_path, timeout=400)
+    assert first.returncode == 0, first.stderr[-3000:]
+    runs = _sweep_runs(sweep)
+    assert len(runs) == 2 and all(_evals(r) == [100, 200] for r in runs)
+    before = {r: _snapshot(r) for r in runs}
+    again = _launch(cmd, tmp_path, timeout=400)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert _sweep_runs(sweep) == runs
+    assert {r: _snapshot(r) for r in runs} == before
+    logs = "".join(p.read_text() for p in (sweep / ".submitit").rglob("*_log.out"))
+    assert logs.count("Already finished") == 2
+
+
+def _children(pid):
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def test_submitit_jobs_stopped_by_the_scheduler_are_requeued_and_finish(tmp_path):
+    """Job 0's task gets SIGUSR2 (a time limit), job 1's controller SIGTERM (forwarded to its task, as at
+    a preemption): each checkpoints, submitit requeues it, and the requeued job continues in its own run
+    dir, although the sweep dir is timestamped to the microsecond."""
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    root = tmp_path / "multirun"
+    cmd = [ONLINE, *SUBMITIT, *TINY, "collector.total_frames=500", f"hydra.sweep.dir={root}/" + "${now:%H%M%S-%f}"]
+    log = tmp_path / "launcher.txt"
+    with open(log, "w") as f:
+        launcher = subprocess.Popen(
+            [sys.executable, *map(str, cmd)], stdout=f, stderr=subprocess.STDOUT, env=_env(), cwd=tmp_path
+        )
+    try:
+        sent = {}
+        t0 = time.time()
+        while len(sent) < 2 and time.time() - t0 < 300 and launcher.poll() is None:
+            for out in root.glob("*/.submitit/*/*_0_log.out"):
+                job = int(out.parent.name)  # submitit_local: the job id is its controller's pid
+                if job not in sent and "frames=200" in out.read_text(errors="replace"):
+                    if not sent:
+                        tasks = _children(job)
+                        assert len(tasks) == 1
+                        os.kill(tasks[0], signal.SIGUSR2)
+                        sent[job] = "SIGUSR2"
+                    else:
+                        os.kill(job, signal.SIGTERM)
+                        sent[job] = "SIGTERM"
+            time.sleep(0.2)
+        assert len(sent) == 2, log.read_text()[-3000:]
+        assert launcher.wait(timeout=400) == 0, log.read_text()[-3000:]
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    (sweep,) = list(root.iterdir())  # one sweep dir: the requeued jobs did not start a new one
+    runs = _sweep_runs(sweep)
+    assert len(runs) == 2
+    for run in runs:
+        summary = json.loads((run / "summary.json").read_text())
+        assert summary["finished"] and summary["frames"] == 500 and summary["replay_buffer_len"] == 500
+        assert summary["updates"] == 500 - 100 + 50
+        assert _evals(run) == [100, 200, 300, 400, 500]
+    job_logs = {int(p.parent.name): p.read_text() for p in sweep.glob(".submitit/*/*_0_log.out")}
+    for job, name in sent.items():
+        assert f"Stopped by {name}" in job_logs[job]
+        assert "launched again in its run dir" in job_logs[job]  # the requeued task continued the run
+    shutil.rmtree(root)
