@@ -254,7 +254,6 @@ def _sweep_runs(root):
 
 
 def test_submitit_sweep_launched_again_keeps_both_records(tmp_path):
-    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
     sweep = tmp_path / "sweep"
     cmd = [ONLINE, *SUBMITIT, *TINY, "collector.total_frames=200", f"hydra.sweep.dir={sweep}"]
     first = _launch(cmd, tmp_path, timeout=400)
@@ -286,7 +285,6 @@ def test_submitit_jobs_stopped_by_the_scheduler_are_requeued_and_finish(tmp_path
     """Job 0's task gets SIGUSR2 (a time limit), job 1's controller SIGTERM (forwarded to its task, as at
     a preemption): each checkpoints, submitit requeues it, and the requeued job continues in its own run
     dir, although the sweep dir is timestamped to the microsecond."""
-    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
     root = tmp_path / "multirun"
     cmd = [ONLINE, *SUBMITIT, *TINY, "collector.total_frames=500", f"hydra.sweep.dir={root}/" + "${now:%H%M%S-%f}"]
     log = tmp_path / "launcher.txt"
