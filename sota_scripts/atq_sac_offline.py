@@ -29,7 +29,7 @@ from omegaconf import DictConfig
 from torchrl_atq.recipes.baselines import algo_label
 from torchrl_atq.recipes.checkpoint import GracefulInterrupt
 from torchrl_atq.recipes.envs import env_specs, make_env
-from torchrl_atq.recipes.evaluation import evaluate
+from torchrl_atq.recipes.evaluation import GymnasiumEvalEnv, evaluate
 from torchrl_atq.recipes.factories import make_loss_module, make_models, make_scheduler, make_update
 from torchrl_atq.recipes.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar
 from torchrl_atq.recipes.offline import (
@@ -58,8 +58,10 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     check_offline_config(cfg)  # every bad value is reported here, before anything is built
     run = RunContext(cfg, run_dir, unit="updates")  # device, threads, seeds; a resumed run continues in its dir
     state, est, device = run.state, cfg.estimator, run.device
-    eval_env = make_env(cfg.env.name, seed=cfg.seed + 10_000, device=device)
-    specs = env_specs(eval_env)
+    probe_env = make_env(cfg.env.name)
+    specs = env_specs(probe_env)
+    probe_env.close()
+    eval_env = GymnasiumEvalEnv(cfg.env.name, seed=cfg.seed + 10_000, device=device)  # Gymnasium stepped directly
     dataset = dataset_from_config(
         cfg.dataset, seed=cfg.seed, obs_dim=specs["obs_dim"], action_dim=specs["action_dim"], env_id=cfg.env.name
     )

@@ -39,6 +39,7 @@ from torchrl_atq.recipes.factories import (
     make_scheduler,
     make_update,
     make_update_step,
+    replay_keys,
 )
 from torchrl_atq.recipes.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar
 from torchrl_atq.recipes.run_context import RunContext, exit_if_interrupted
@@ -65,6 +66,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     update = make_update(cfg, loss)  # loss, backward, clipping, Adam, soft target update
     update_step = make_update_step(cfg, update)  # the update, or it in a CUDA graph (compile.cudagraphs)
     replay_buffer = make_online_replay_buffer(cfg, device)
+    stored = replay_keys(loss)  # the batch entries the buffer keeps
 
     # ------------------------------------------------------------------ resume, logger, collector
     run.restore(
@@ -78,7 +80,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         return run.finished_summary()
     run.open_logger(group=f"{cfg.env.name}-{est.kind}")
     collector = make_collector(cfg, actor, state.frames, device)  # the remaining frames only
-    eval_env = make_eval_env(cfg, state.frames)
+    eval_env = make_eval_env(cfg, state.frames, device)  # Gymnasium stepped directly: no TorchRL env
     sampler = loss.sampler
     averages = MetricAverager()
     bar = ProgressBar(cfg.collector.total_frames, initial=state.frames, disable=not cfg.progress_bar)
@@ -120,7 +122,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                 averages.add_many("train/episode_reward", returns.tolist())
                 lengths = batch["next", "step_count"].squeeze(-1)[done].float()
                 averages.add_many("train/episode_length", lengths.tolist())
-            replay_buffer.extend(batch.reshape(-1))
+            replay_buffer.extend(batch.reshape(-1).select(*stored))  # what the loss reads (and truncation)
 
             # --- gradient updates (utd_ratio per frame, fractional credit carried over)
             if state.frames >= cfg.collector.init_random_frames:

@@ -28,6 +28,7 @@ Estimator kinds, by name:
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -129,7 +130,13 @@ def level_probabilities(max_level: int, base_level: int, level_decay: float = 1.
         [0.5, 0.25, 0.125, 0.125]
     """
     max_level, base_level = check_levels(max_level, base_level)
-    level_decay = check_level_decay(level_decay)
+    return _level_law(max_level, base_level, check_level_decay(level_decay)).clone()
+
+
+@functools.lru_cache(maxsize=256)
+def _level_law(max_level: int, base_level: int, level_decay: float) -> torch.Tensor:
+    """:func:`level_probabilities` of checked arguments, computed once per ``(M, b, decay)`` (read-only:
+    :func:`draw_level` and :func:`two_level_weights` read it every update)."""
     levels = max_level - base_level
     q = 2.0**-level_decay
     k = torch.arange(1, levels + 1, dtype=torch.float64)
@@ -150,7 +157,8 @@ def draw_level(
         >>> draw_level(6, 5)  # only one level left
         1
     """
-    p = level_probabilities(max_level, base_level, level_decay)
+    max_level, base_level = check_levels(max_level, base_level)
+    p = _level_law(max_level, base_level, check_level_decay(level_decay))
     if p.numel() == 1:
         return 1
     return int(torch.multinomial(p, 1, generator=generator).item()) + 1
@@ -175,7 +183,7 @@ def two_level_weights(max_level: int, base_level: int, xi: int, level_decay: flo
     xi = as_int(xi, "xi")
     if not 1 <= xi <= max_level - base_level:
         raise ValueError(f"xi must be in 1..M-b = 1..{max_level - base_level}, got {xi}.")
-    p = float(level_probabilities(max_level, base_level, level_decay)[xi - 1])
+    p = float(_level_law(max_level, base_level, check_level_decay(level_decay))[xi - 1])
     n = 2 ** (base_level + xi)
     base = 2**base_level
     c = 1.0 / (p * n)

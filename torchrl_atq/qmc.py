@@ -126,6 +126,14 @@ def _sobol_integers(n: int, v: torch.Tensor) -> torch.Tensor:
     return out
 
 
+@functools.lru_cache(maxsize=64)
+def _cached_sobol_integers(n: int, dim: int, device: torch.device) -> torch.Tensor:
+    """:func:`_sobol_integers` of the unrandomized direction numbers, computed once per ``(n, dim,
+    device)``: the samplers draw the same few point counts every update. Read-only (callers derive
+    new tensors from it)."""
+    return _sobol_integers(n, _direction_numbers_cpu(dim).to(device))
+
+
 def _owen_scramble(x: torch.Tensor, m: int, generator, device) -> torch.Tensor:
     """Nested uniform scramble of integer points (top m digits by a flip tree, the rest iid)."""
     n, dim = x.shape
@@ -230,7 +238,7 @@ def scrambled_sobol(
     v = _direction_numbers_cpu(dim).to(work_device)
     if scramble == "lms":
         v = _lms_direction_numbers(v, generator, work_device)
-    x = _sobol_integers(n, v)
+    x = _sobol_integers(n, v) if scramble == "lms" else _cached_sobol_integers(n, dim, work_device)
     if scramble == "owen":
         x = _owen_scramble(x, m, generator, work_device)
     else:

@@ -109,6 +109,7 @@ class SobolNormalSampler(TensorDictModuleBase):
         self.in_keys = []
         self.out_keys = out_keys
         self.generator = generator
+        self._weights_cache: dict = {}  # see _kept_weights
         self.device = None if device is None else torch.device(device)
         self.dtype = dtype
         self.last_xi: int | None = None
@@ -200,18 +201,32 @@ class SobolNormalSampler(TensorDictModuleBase):
         if self.estimator in TWO_LEVEL_ESTIMATORS:
             b = self.effective_base_level
             xi = draw_level(self.max_level, b, self.level_decay, generator=self._cpu_generator())
-        weights = estimator_weights(self.estimator, self.max_level, self.base_level, xi, self.level_decay)
-        n_points = weights.numel()
+        n_points, keep, weights = self._kept_weights(xi)
         noise = self._normals(n_points, dim, device, dtype)
-        keep = (weights != 0).nonzero().squeeze(-1)
-        if keep.numel() < n_points:
-            first = int(keep[0])
-            if keep.numel() == n_points - first:  # the cancelled base level: a prefix
-                noise, weights = noise[first:], weights[first:]
-            else:
-                noise, weights = noise[keep.to(noise.device)], weights[keep]
+        if isinstance(keep, int):  # the cancelled base level: a prefix (0: every point is kept)
+            noise = noise[keep:] if keep else noise
+        else:
+            noise = noise[keep.to(noise.device)]
         self.record_draw(xi, n_points, weights.numel())
-        return noise, weights.to(device=device, dtype=dtype)
+        return noise, weights.to(device=device, dtype=dtype, copy=True)
+
+    def _kept_weights(self, xi: int | None) -> tuple[int, int | torch.Tensor, torch.Tensor]:
+        """``(n_points, keep, weights)`` for the current settings and ``xi``: the size of the point
+        set, which points have a non-zero weight (an int ``k``: all from ``k`` on; else an index
+        tensor) and their float64 weights. They depend on the settings only, so they are computed
+        once per ``(estimator, M, b, xi, level_decay)`` and kept (read-only)."""
+        key = (self.estimator, self.max_level, self.base_level, xi, self.level_decay)
+        cache = self._weights_cache
+        if key not in cache:
+            weights = estimator_weights(self.estimator, self.max_level, self.base_level, xi, self.level_decay)
+            n_points = weights.numel()
+            keep = (weights != 0).nonzero().squeeze(-1)
+            first = int(keep[0]) if keep.numel() else 0
+            if keep.numel() == n_points - first:
+                cache[key] = (n_points, first, weights[first:])
+            else:
+                cache[key] = (n_points, keep, weights[keep])
+        return cache[key]
 
     def _cpu_generator(self) -> torch.Generator | None:
         gen = self.generator

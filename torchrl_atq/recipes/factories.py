@@ -40,6 +40,7 @@ from ..scheduler import BaseLevelScheduler
 from .baselines import BASELINE_ALGOS, make_baseline_loss, update_loss_keys
 from .config import ADAPTIVE
 from .envs import make_env
+from .evaluation import GymnasiumEvalEnv
 from .logging import make_logger
 from .models import make_atq_loss, make_sac_models, shared_point_settings
 from .update import SACUpdate
@@ -54,6 +55,7 @@ __all__ = [
     "make_scheduler",
     "make_update",
     "make_update_step",
+    "replay_keys",
 ]
 
 
@@ -165,6 +167,27 @@ def make_online_replay_buffer(cfg: DictConfig, device: torch.device | str = "cpu
     return TensorDictReplayBuffer(storage=storage, batch_size=cfg.optim.batch_size)
 
 
+def replay_keys(loss) -> list:
+    """The entries of a collected batch that the online replay buffer stores: what the loss reads
+    (``loss.in_keys``: observation, action, next observation, reward, done, terminated) and
+    ``("next", "truncated")`` (``make_dataset.py medium-replay`` reads the episode ends from it). The
+    policy's ``loc`` / ``scale``, the transforms' counters and the collector's ids are not stored: less
+    to write per frame, to gather per sample and to checkpoint, and the same batches for the loss.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.data import Bounded
+        >>> actor, qvalue = make_sac_models(3, Bounded(-torch.ones(1), torch.ones(1), (1,)), num_cells=8)
+        >>> keys = replay_keys(make_atq_loss(actor, qvalue, estimator="sac", max_level=2, seed=0))
+        >>> len(keys), "observation" in keys, ("next", "truncated") in keys, "loc" in keys
+        (7, True, True, False)
+    """
+    keys = list(loss.in_keys)
+    if ("next", "truncated") not in keys:
+        keys.append(("next", "truncated"))
+    return keys
+
+
 def make_collector(cfg: DictConfig, actor, frames_done: int = 0, device: torch.device | str = "cpu"):
     """A TorchRL collector for the frames still owed after ``frames_done`` (a resumed run), with
     ``collector.init_random_frames`` of them random; ``num_workers > 1`` gives a MultiSyncCollector
@@ -189,10 +212,15 @@ def make_collector(cfg: DictConfig, actor, frames_done: int = 0, device: torch.d
     return Collector(env_maker(env_seed)(), actor, **kwargs)
 
 
-def make_eval_env(cfg: DictConfig, frames_done: int = 0):
-    """The online recipe's evaluation env (on the CPU), seeded by ``seed + 10_000 + frames_done``."""
-    return make_env(
-        cfg.env.name, seed=cfg.seed + 10_000 + frames_done, max_episode_steps=cfg.collector.max_episode_steps
+def make_eval_env(cfg: DictConfig, frames_done: int = 0, device: torch.device | str = "cpu"):
+    """The online recipe's evaluation env, seeded by ``seed + 10_000 + frames_done``: a
+    :class:`~torchrl_atq.recipes.evaluation.GymnasiumEvalEnv` (the same returns as a TorchRL env
+    rollout, without its per-step tensordict work), feeding the policy on ``device``."""
+    return GymnasiumEvalEnv(
+        cfg.env.name,
+        seed=cfg.seed + 10_000 + frames_done,
+        max_episode_steps=cfg.collector.max_episode_steps,
+        device=device,
     )
 
 

@@ -1,0 +1,109 @@
+"""The loop's fast paths give what the slow ones gave: the Gymnasium evaluation env (same returns as a
+TorchRL rollout), the sampler's cached weights (same as the estimators'), the level law's cache (never
+handed out), and the online replay buffer keeping only what the loss reads."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from torchrl_atq import SobolNormalSampler
+from torchrl_atq.estimators import draw_level, estimator_weights, level_probabilities
+from torchrl_atq.recipes.envs import env_specs, make_env
+from torchrl_atq.recipes.evaluation import GymnasiumEvalEnv, evaluate
+from torchrl_atq.recipes.models import make_sac_models
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize(
+    "env_id, max_episode_steps", [("HalfCheetah-v5", 40), ("Hopper-v5", None), ("InvertedPendulum-v5", 1000)]
+)
+def test_gymnasium_eval_env_gives_the_torchrl_rollout_returns(env_id, max_episode_steps):
+    torch.manual_seed(0)
+    slow = make_env(env_id, seed=7, max_episode_steps=max_episode_steps)
+    specs = env_specs(slow)
+    actor, _ = make_sac_models(specs["obs_dim"], specs["action_spec"], num_cells=16)
+    fast = GymnasiumEvalEnv(env_id, seed=7, max_episode_steps=max_episode_steps)
+    for reseed in (None, 123):  # seeded at construction, then as the offline recipe reseeds before an eval
+        if reseed is not None:
+            slow.set_seed(reseed)
+            fast.set_seed(reseed)
+        a = evaluate(slow, actor, num_episodes=3, max_steps=60)
+        b = evaluate(fast, actor, num_episodes=3, max_steps=60)
+        assert a == b  # returns, their std and lengths, bit for bit
+    assert a["length"] <= 60
+    slow.close()
+    fast.close()
+
+
+@pytest.mark.parametrize("estimator", ["atq", "atq_mc", "qmc", "mc", "stochastic_qmc"])
+def test_sampler_weights_are_the_estimators_whatever_the_order_of_levels(estimator):
+    gen = torch.Generator().manual_seed(0)
+    sampler = SobolNormalSampler(max_level=5, estimator=estimator, dim=3, generator=gen)
+    twin = torch.Generator().manual_seed(0)  # replays the sampler's stream: xi, then the points
+    for b in (3, 1, 3, 0, 4, 1):
+        sampler.base_level = b
+        noise, weights = sampler.sample()
+        xi = None
+        if estimator in ("atq", "atq_mc", "stochastic_qmc"):
+            xi = draw_level(5, sampler.effective_base_level, generator=twin)
+        assert sampler.last_xi == xi
+        full = estimator_weights(estimator, 5, b, xi)
+        expected = full[full != 0].to(weights.dtype)
+        assert torch.equal(weights, expected)
+        assert noise.shape == (weights.numel(), 3)
+        n = full.numel()
+        if estimator in ("mc", "atq_mc"):
+            torch.randn(n, 3, generator=twin, dtype=torch.float64)
+        else:
+            from torchrl_atq.qmc import scrambled_sobol_normal
+
+            scrambled_sobol_normal(n, 3, "owen", generator=twin)
+        weights.mul_(0.0)  # the caller's copy: the next draw's weights are not affected
+    assert torch.equal(gen.get_state(), twin.get_state())
+
+
+def test_level_law_cache_is_not_handed_out():
+    p = level_probabilities(6, 2)
+    p.zero_()
+    assert level_probabilities(6, 2).tolist() == [0.5, 0.25, 0.125, 0.125]
+
+
+@pytest.mark.slow
+def test_online_replay_buffer_keeps_what_the_loss_reads(tmp_path):
+    from torchrl_atq.recipes.factories import replay_keys
+    from torchrl_atq.recipes.rollouts import load_buffer_rows
+
+    spec = importlib.util.spec_from_file_location("atq_sac_online", ROOT / "sota_scripts" / "atq_sac_online.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    overrides = [
+        "env=hopper",
+        "collector.total_frames=200",
+        "collector.init_random_frames=100",
+        "collector.frames_per_batch=50",
+        "optim.batch_size=16",
+        "network.num_cells=16",
+        "eval.interval_frames=0",
+        "eval.episodes=1",
+        "progress_bar=false",
+        "estimator.max_level=3",
+    ]
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        summary = script.train(compose("online", overrides=overrides), tmp_path)
+    from tensordict import TensorDict
+
+    storage = TensorDict.load_memmap(Path(summary["checkpoint"]) / "replay_buffer" / "storage")
+    stored = {k if isinstance(k, str) else tuple(k) for k in storage.keys(True, True)}
+    actor, qvalue = make_sac_models(11, make_env("Hopper-v5").action_spec, num_cells=8)
+    from torchrl_atq.recipes.models import make_atq_loss
+
+    expected = set(replay_keys(make_atq_loss(actor, qvalue, estimator="atq", max_level=3, seed=0)))
+    assert stored == expected | {"index"}  # TensorDictReplayBuffer writes its own 'index'
+    rows = load_buffer_rows(Path(summary["checkpoint"]) / "replay_buffer")  # what make_dataset.py reads
+    assert len(rows["observations"]) == 200
