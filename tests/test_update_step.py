@@ -126,8 +126,9 @@ def test_recipe_config_checks_the_precision_keys():
 
 def test_every_script_trains_through_the_one_update_step():
     """No script or benchmark builds its own optimizer + backward loop (the plain-PyTorch reference
-    SAC and the bare-SACLoss row of the cost benchmark are the deliberate exceptions)."""
-    allowed = {"benchmarks/update_cost.py": {"PlainSAC", "sacloss_step"}}
+    SAC and the bare-SACLoss row of the cost benchmark, and the plain loop of the loop-cost benchmark, are
+    the deliberate exceptions)."""
+    allowed = {"benchmarks/update_cost.py": {"PlainSAC", "sacloss_step"}, "benchmarks/loop_cost.py": {"run_plain"}}
     # a bare TorchRL SACLoss loop with no project code, kept as the reference the recipe is checked against
     references = {"benchmarks/reference_sac_loop.py"}
     offenders = []
