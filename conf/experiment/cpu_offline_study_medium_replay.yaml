@@ -11,7 +11,10 @@
 # The same commands launched again continue the sweeps (finished runs are kept, stopped ones resume).
 #
 # Sizes as cpu_offline_study.yaml (2 x 64 networks, batch 256, 10 critics for SAC-N and ATQ: CORL's
-# halfcheetah setting; CQL / IQL keep their two critics, BC has none). fraction 0.3 = 10 of the 35 episodes.
+# halfcheetah setting; CQL / IQL keep their two critics, BC has none). optim.num_updates=15000: where the
+# SAC-N pilot's score stopped rising (74.0 at 15k, 75.4 at 17.5k, 63.1 at 25k; seed 0, 100 %). The smaller
+# fraction is 0.5 (18 of the 35 episodes): at 0.3 (10 episodes) SAC-N did not learn in 25k updates (10.6
+# at 2.5k, -3.3 at 25k), at 0.5 it reached 72.0 at 15k (docs/RESULTS.md section 10).
 #
 # M and beta: the runs' returns lie in about -300..1500 here (normalized 0..75), the data's -75: with M=5
 # and beta=0.001 (R_ref = 0) eq. 11 gives b = 4 (32 points) for R < 134, 3 (20 points) up to 470, 2 (13
@@ -53,5 +56,5 @@ hydra:
   sweeper:
     params:
       algo: atq,sac_n
-      dataset.fraction: 1.0,0.3
+      dataset.fraction: 1.0,0.5
       seed: 0,1,2,3,4
