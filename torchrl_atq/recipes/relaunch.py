@@ -6,8 +6,9 @@ The same command run twice in the same run dir (an up-arrow in a shell, a sweep 
 
 * an empty dir (or one with only Hydra's ``.hydra/`` and job log): a new run;
 * a run whose latest checkpoint is unfinished: it continues from that checkpoint, as ``resume=`` does;
-* a finished run (its latest checkpoint at the run's total, or a ``summary.json`` that says finished
-  where no checkpoint was kept): it is left as it is (:attr:`LaunchPlan.finished`);
+* a finished run: a ``summary.json`` that says finished where no checkpoint was kept is left as it is
+  (:attr:`LaunchPlan.finished`); a latest checkpoint at the run's total is found finished by
+  :meth:`~torchrl_atq.recipes.run_context.RunContext.restore`, after checking it is this run's;
 * records without a usable checkpoint (killed before its first checkpoint, a corrupt latest
   checkpoint): refused with :class:`RunDirError`, whose message names ``restart=true`` (and
   ``resume=<older checkpoint>`` where one exists). Nothing is appended to such a dir.
@@ -51,6 +52,7 @@ __all__ = [
     "current_job_id",
     "move_records_aside",
     "plan_launch",
+    "read_summary",
 ]
 
 #: what a recipe run writes into its run dir (Hydra's own ``.hydra/`` and ``<job>.log`` are not records)
@@ -70,9 +72,8 @@ class LaunchPlan:
 
     Attributes:
         kind: ``"new"`` (a new run), ``"continue"`` (from :attr:`checkpoint`) or ``"finished"``
-            (leave the run as it is; :attr:`checkpoint` is its final checkpoint, or ``None`` for
-            committed records without checkpoints).
-        checkpoint: the checkpoint to continue from or the finished run's.
+            (committed records of a finished run without checkpoints: leave them as they are).
+        checkpoint: the checkpoint to continue from.
         moved_to: where ``restart=true`` moved the old records (``None`` if nothing was moved).
     """
 
@@ -101,7 +102,9 @@ def _records(run_dir: Path) -> list[str]:
     return [name for name in RUN_RECORDS if (run_dir / name).exists()]
 
 
-def _summary(run_dir: Path) -> dict | None:
+def read_summary(run_dir: str | os.PathLike) -> dict | None:
+    """The run's ``summary.json`` as a dict, or ``None`` if it is missing or unreadable."""
+    run_dir = Path(run_dir)
     try:
         summary = json.loads((run_dir / "summary.json").read_text())
     except (OSError, json.JSONDecodeError):
@@ -138,17 +141,13 @@ def _restarted_by(run_dir: Path) -> str | None:
         return None
 
 
-def plan_launch(
-    run_dir: str | os.PathLike, *, restart: bool = False, total: int | None = None, job_id: str | None = None
-) -> LaunchPlan:
+def plan_launch(run_dir: str | os.PathLike, *, restart: bool = False, job_id: str | None = None) -> LaunchPlan:
     """Decide what a launch without ``resume=`` does in ``run_dir`` (see the module's rule).
 
     Args:
         run_dir: the run directory the launch writes to.
         restart: ``restart=true``: move any records aside and start a new run (except in the requeue
             of the submitit job ``job_id`` that restarted this dir: that one continues).
-        total: the run's length in its unit (``collector.total_frames`` / ``optim.num_updates``); a
-            checkpoint at or past it is a finished run. ``None``: only ``summary.json`` says finished.
         job_id: this process's submitit job id (:func:`current_job_id`).
 
     Raises:
@@ -163,7 +162,7 @@ def plan_launch(
     ckpt_root = run_dir / "checkpoints"
     step_dirs = sorted(d for d in ckpt_root.glob("step_*") if d.is_dir()) if ckpt_root.is_dir() else []
     if not step_dirs:
-        summary = _summary(run_dir)
+        summary = read_summary(run_dir)
         if summary is not None and summary.get("finished") and not ckpt_root.exists():
             return LaunchPlan("finished")  # committed records of a finished run: no checkpoints kept
         raise RunDirError(
@@ -174,7 +173,7 @@ def plan_launch(
         )
     try:
         ckpt = find_checkpoint(run_dir)
-        manifest = read_manifest(ckpt)
+        read_manifest(ckpt)  # a readable manifest of this checkpoint format
     except CheckpointError as err:
         older = [d for d in step_dirs if (d / "manifest.json").is_file()]
         hint = f" or continue from an older checkpoint with resume={older[-1]}," if older else ""
@@ -183,6 +182,4 @@ def plan_launch(
             f"Start it over with restart=true (the old records are moved to {RESTARTED_DIR}/<time>/),{hint} "
             "or launch into another run dir."
         ) from None
-    if total is not None and int(manifest["step"]) >= total:
-        return LaunchPlan("finished", checkpoint=ckpt)
     return LaunchPlan("continue", checkpoint=ckpt)

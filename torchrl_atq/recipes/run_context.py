@@ -44,7 +44,7 @@ from omegaconf import DictConfig, OmegaConf
 from .checkpoint import Checkpointer, CheckpointError, hand_over_to_requeue, read_manifest
 from .factories import make_run_logger
 from .logging import close_logger, log_metrics
-from .relaunch import RESTARTED_DIR, RunDirError, current_job_id, plan_launch
+from .relaunch import RESTARTED_DIR, RunDirError, current_job_id, plan_launch, read_summary
 from .run_state import EXIT_INTERRUPTED, RunState, prepare_process, resolve_run_dir
 
 __all__ = ["RunContext", "exit_if_interrupted"]
@@ -98,7 +98,7 @@ class RunContext:
             plan = plan_launch(self.run_dir, restart=bool(cfg.get("restart", False)), job_id=current_job_id())
             if plan.moved_to is not None:
                 print(f"restart=true: the earlier run's records were moved to {plan.moved_to}", flush=True)
-            if plan.kind == "finished" and plan.checkpoint is None:
+            if plan.finished:
                 self.already_finished = True  # committed records, no checkpoints: nothing to compare
             elif plan.checkpoint is not None:
                 self.resume_from, self.relaunched = plan.checkpoint, True
@@ -174,12 +174,8 @@ class RunContext:
     def finished_summary(self) -> dict:
         """For an :attr:`already_finished` run: say so (one line) and return its ``summary.json``,
         untouched (a minimal one if it has none)."""
-        summary = None
-        try:
-            summary = json.loads((self.run_dir / "summary.json").read_text())
-        except (OSError, json.JSONDecodeError):
-            pass
-        if not isinstance(summary, dict):
+        summary = read_summary(self.run_dir)
+        if summary is None:
             step = read_manifest(self._finished_ckpt)["step"] if self._finished_ckpt is not None else None
             summary = {"finished": True, "run_dir": str(self.run_dir), self.state.unit: step}
         print(
