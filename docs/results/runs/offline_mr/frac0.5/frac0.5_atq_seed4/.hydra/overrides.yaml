@@ -1,0 +1,4 @@
+- algo=atq
+- dataset.fraction=0.5
+- seed=4
+- experiment=cpu_offline_study_medium_replay

@@ -1,0 +1,4 @@
+- algo=sac_n
+- dataset.fraction=0.5
+- seed=0
+- experiment=cpu_offline_study_medium_replay
