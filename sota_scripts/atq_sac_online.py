@@ -79,7 +79,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     if run.already_finished:  # launched again in the run dir of a finished run: left as it is
         return run.finished_summary()
     run.open_logger(group=f"{cfg.env.name}-{est.kind}")
-    collector = make_collector(cfg, actor, state.frames, device)  # the remaining frames only
+    collector = make_collector(cfg, actor, state.frames, device)  # the remaining frames only (None: all done)
     eval_env = make_eval_env(cfg, state.frames, device)  # Gymnasium stepped directly: no TorchRL env
     sampler = loss.sampler
     averages = MetricAverager()
@@ -104,10 +104,22 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             f"length={out['length']:.0f} elapsed={state.elapsed():.0f}s"
         )
 
+    def run_updates(n_updates: int) -> None:
+        # gradient updates; a stop between two of them leaves the rest owed in update_credit
+        for i in range(n_updates):
+            if stop.requested:
+                state.update_credit += n_updates - i
+                n_updates = i
+                break
+            averages.add_td(update_step(replay_buffer.sample().to(device)), LOGGED_LOSS_KEYS, prefix="train/")
+            averages.add("train/points_drawn", sampler.last_num_points)
+        state.updates += n_updates
+        interval.updates += n_updates
+
     # ------------------------------------------------------------------ training loop
     interrupted = None
     with GracefulInterrupt() as stop:
-        for batch in collector:
+        for batch in collector if collector is not None else ():
             # --- store the batch, feed the base-level scheduler with its finished episodes (eq. 11)
             n_frames = batch.numel()
             state.frames += n_frames
@@ -129,15 +141,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                 state.update_credit += n_frames * cfg.optim.utd_ratio
                 n_updates = int(state.update_credit)
                 state.update_credit -= n_updates
-                for i in range(n_updates):
-                    if stop.requested:  # stop between updates; the rest is done after a resume
-                        state.update_credit += n_updates - i
-                        n_updates = i
-                        break
-                    averages.add_td(update_step(replay_buffer.sample().to(device)), LOGGED_LOSS_KEYS, prefix="train/")
-                    averages.add("train/points_drawn", sampler.last_num_points)
-                state.updates += n_updates
-                interval.updates += n_updates
+                run_updates(n_updates)
                 collector.update_policy_weights_()
 
             # --- logging, evaluation, checkpoints
@@ -168,11 +172,17 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                 run.save_checkpoint()
 
         # ------------------------------------------------------------------ wrap up
+        owed = int(state.update_credit)  # > 0 only in a run stopped during its last batch, now resumed
+        if interrupted is None and owed > 0:
+            state.update_credit -= owed
+            run_updates(owed)
+            interrupted = stop.signal_name if stop.requested else None
         if interrupted is None and state.last_eval != state.frames:
             run_eval()
         path = run.save_checkpoint()
     bar.close()
-    collector.shutdown()
+    if collector is not None:
+        collector.shutdown()
     eval_env.close()
     summary = {"env": cfg.env.name, "estimator": est.kind, "seed": cfg.seed, "replay_buffer_len": len(replay_buffer)}
     summary["mean_points_per_update"] = sampler.total_evaluated / max(sampler.num_draws, 1)

@@ -24,6 +24,7 @@ from scipy import stats
 
 from torchrl_atq.analysis import offline_study
 from torchrl_atq.analysis.study import StudyError, resume_commands, save_records
+from torchrl_atq.recipes.provenance import code_commit
 from torchrl_atq.recipes.rollouts import collect_episodes, episodes_to_rows
 from torchrl_atq.recipes.writers import write_d4rl_hdf5
 
@@ -101,7 +102,10 @@ def test_tiny_sweep_of_the_preset_gives_the_table_and_csv(sweep, tmp_path):
     records = tmp_path / "records"
     copied = save_records(sweep, records)
     assert len(copied) == 12 and not any((p / "checkpoints").exists() for p in copied)
-    assert json.loads((records / sweep.name / "provenance.json").read_text())["source"] == str(sweep.resolve())
+    provenance = json.loads((records / sweep.name / "provenance.json").read_text())
+    assert provenance["source"] == str(sweep.resolve())
+    # the sweep dir lies outside any checkout: the commit is the one the runs recorded for their code
+    assert provenance["commit"] == code_commit() == json.loads((copied[0] / "summary.json").read_text())["code_commit"]
 
     out = tmp_path / "results"
     out.mkdir()

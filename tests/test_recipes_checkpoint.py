@@ -233,3 +233,51 @@ def test_resolve_run_dir_and_prepare_process(tmp_path):
         assert prepare_process("cpu", None, 3) == torch.device("cpu")
         draws.append((random.random(), float(np.random.rand()), float(torch.rand(1))))
     assert draws[0] == draws[1]  # python, numpy and torch are all seeded
+
+
+def test_a_checkpoint_at_the_end_that_owes_its_final_evaluation_is_continued_not_finished(tmp_path, capsys):
+    """A run stopped after its last update but before its final evaluation checkpoints at ``total``;
+    launched again it is resumed there (to evaluate), and only its final checkpoint counts as finished."""
+    from omegaconf import OmegaConf
+
+    from torchrl_atq.recipes.checkpoint import read_manifest
+    from torchrl_atq.recipes.run_context import RunContext
+    from torchrl_atq.recipes.run_state import checkpoint_is_final
+
+    cfg = OmegaConf.create(
+        {
+            "device": "cpu",
+            "num_threads": None,
+            "seed": 0,
+            "resume": None,
+            "checkpoint": {"keep": 2},
+            "logger": {"backend": "none", "project": "p", "wandb_mode": "offline"},
+        }
+    )
+    net = torch.nn.Linear(1, 1)
+
+    def launch():
+        run = RunContext(cfg, tmp_path, unit="updates")
+        run.restore({"net": net}, metadata={}, total=10, total_key="optim.num_updates")
+        return run
+
+    first = launch()
+    first.open_logger()
+    first.state.updates = 5
+    first.record_eval({"return": 1.0})  # the interval evaluation
+    first.state.updates = 10  # the last update done, then the stop: no final evaluation
+    path = first.save_checkpoint()
+    first.finish({}, interrupted="SIGTERM", checkpoint=path)
+    assert not checkpoint_is_final(read_manifest(path), 10)
+
+    second = launch()
+    assert not second.already_finished and second.relaunched and second.state.updates == 10
+    assert "launched again in its run dir" in capsys.readouterr().out
+    second.open_logger()
+    second.record_eval({"return": 2.0})  # the final evaluation, at 10
+    path = second.save_checkpoint()
+    assert second.finish({}, interrupted=None, checkpoint=path)["finished"]
+    assert checkpoint_is_final(read_manifest(path), 10)
+    assert [row["updates"] for row in second.state.evaluations] == [5, 10]
+
+    assert launch().already_finished

@@ -127,6 +127,46 @@ def test_online_sigterm_then_the_same_command_continues(tmp_path):
     assert _evals(run_dir) == [100, 200, 300, 400]  # each evaluation exactly once
 
 
+def test_online_stop_in_the_last_batch_continues_to_the_final_evaluation(tmp_path):
+    """A stop during the last batch leaves a checkpoint at total_frames with updates owed and no final
+    evaluation: it is not a finished run. Launched again, it does the owed updates and the final
+    evaluation (once), and only then counts as finished."""
+    from torchrl_atq.analysis.study import resume_commands
+    from torchrl_atq.recipes.run_state import checkpoint_is_final
+
+    run_dir = tmp_path / "sweep" / "run"
+    # 100-frame batches, 10 updates per frame: the last batch's 1000 updates give the signal a wide window
+    cmd = [ONLINE, *TINY, "collector.frames_per_batch=100", "optim.utd_ratio=10", "collector.total_frames=300"]
+    cmd.append(f"hydra.run.dir={run_dir}")
+    log = tmp_path / "first.txt"
+    with open(log, "w") as f:
+        proc = subprocess.Popen([sys.executable, *map(str, cmd)], stdout=f, stderr=subprocess.STDOUT, env=_env())
+    try:
+        t0 = time.time()  # the checkpoint at 200 is the last before the final batch
+        while not list((run_dir / "checkpoints").glob("step_*200")) and proc.poll() is None and time.time() - t0 < 240:
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=120) == EXIT_INTERRUPTED, log.read_text()[-3000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    manifest = read_manifest(run_dir)
+    assert manifest["step"] == 300 and not checkpoint_is_final(manifest, 300)
+    assert not json.loads((run_dir / "summary.json").read_text())["finished"]
+    assert _evals(run_dir) == [100, 200]
+    assert len(resume_commands(tmp_path / "sweep")) == 1  # study.py resume continues it too
+    again = _launch(cmd, tmp_path)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "launched again in its run dir" in again.stdout
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["finished"] and summary["frames"] == 300
+    assert summary["updates"] == (300 - 100 + 100) * 10  # every owed update done, none twice
+    assert _evals(run_dir) == [100, 200, 300]
+    assert checkpoint_is_final(read_manifest(run_dir), 300) and resume_commands(tmp_path / "sweep") == []
+    third = _launch(cmd, tmp_path)
+    assert third.returncode == 0 and "Already finished" in third.stdout, third.stderr[-3000:]
+
+
 def test_online_records_without_checkpoint_are_refused_then_restarted(tmp_path):
     """SIGKILL before the first checkpoint: a launch again refuses (nothing appended); restart=true
     moves the records aside and runs anew."""

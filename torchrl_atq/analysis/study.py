@@ -164,6 +164,15 @@ def _checkpoint_step(run: Path, unit: str = "frames") -> int | None:
         return None
 
 
+def _checkpoint_final(run: Path, total: int) -> bool:
+    """Whether the run's latest checkpoint holds its finished run of ``total`` steps
+    (:func:`~torchrl_atq.recipes.run_state.checkpoint_is_final`)."""
+    from torchrl_atq.recipes.checkpoint import read_manifest
+    from torchrl_atq.recipes.run_state import checkpoint_is_final
+
+    return checkpoint_is_final(read_manifest(run), total)
+
+
 def _finished_record(record: dict, total: int, unit: str = "frames"):
     """``(counters, evaluations)`` from a finished run's ``summary.json`` and ``evaluations.jsonl``
     (``record`` is :func:`~torchrl_atq.analysis.runs.read_run`'s), or ``None`` if the run has no finished
@@ -792,25 +801,6 @@ def aggregate(paths, out: Path, reps: int = 2000, seed: int = 0, csv_name: str =
 
 
 # ---------------------------------------------------------------------------------------- records
-def _git_commit(path: Path) -> str | None:
-    """The commit checked out where ``path`` lies (with ``-dirty`` for uncommitted changes), or None."""
-    import subprocess
-
-    try:
-        head = subprocess.run(
-            ["git", "-C", str(path), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(path), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return head + ("-dirty" if dirty else "")
-
-
 def save_records(sweep: Path, out: Path) -> list[Path]:
     """Copy the record of every finished run under ``sweep`` (:data:`RECORD_FILES` and
     ``logs/scalars/*.csv``; never checkpoints or buffers) to ``out/<sweep name>/<run>/``, with the
@@ -841,10 +831,29 @@ def save_records(sweep: Path, out: Path) -> list[Path]:
     if copied:
         if (sweep / "multirun.yaml").is_file():
             shutil.copy2(sweep / "multirun.yaml", dest_root / "multirun.yaml")
-        (dest_root / "provenance.json").write_text(
-            json.dumps({"source": str(sweep.resolve()), "commit": _git_commit(sweep)}, indent=1) + "\n"
-        )
+        (dest_root / "provenance.json").write_text(json.dumps(_provenance(sweep, dest_root, copied), indent=1) + "\n")
     return copied
+
+
+def _provenance(sweep: Path, dest_root: Path, copied: list[Path]) -> dict:
+    """Where the records came from and the commit of the code that ran them: the ``code_commit`` their
+    summaries recorded (one commit, or each run's where they differ), else the commit of the checkout
+    the sweep dir lies in (``None`` outside one)."""
+    from torchrl_atq.recipes.provenance import git_commit
+    from torchrl_atq.recipes.relaunch import read_summary
+
+    commits = {str(dest.relative_to(dest_root)): (read_summary(dest) or {}).get("code_commit") for dest in copied}
+    out = {"source": str(sweep.resolve())}
+    recorded = set(commits.values())
+    if None in recorded:
+        out["commit"] = git_commit(sweep)
+        out["commit_from"] = "the checkout holding the sweep dir (the runs recorded no code_commit)"
+    elif len(recorded) == 1:
+        out["commit"], out["commit_from"] = recorded.pop(), "the runs' summary.json (code_commit)"
+    else:
+        out["commit"], out["commit_from"] = sorted(recorded), "the runs' summary.json (code_commit), per run"
+        out["run_commits"] = commits
+    return out
 
 
 # ---------------------------------------------------------------------------------------- resume
@@ -923,8 +932,8 @@ def resume_commands(sweep: Path, python: str = "python") -> list[str]:
         step = _checkpoint_step(run, unit)
         if step is None and _finished_record(rec, total, unit) is not None:
             continue  # a committed record of a finished run (no checkpoints)
-        if step is not None and step >= total:
-            continue
+        if step is not None and _checkpoint_final(run, total):
+            continue  # finished; a checkpoint at the end whose run still owes work is continued
         if not overrides_file.is_file():
             raise StudyError(
                 f"run {str(run)!r} is unfinished but has no .hydra/overrides.yaml to rebuild its "

@@ -192,8 +192,11 @@ def make_collector(cfg: DictConfig, actor, frames_done: int = 0, device: torch.d
     """A TorchRL collector for the frames still owed after ``frames_done`` (a resumed run), with
     ``collector.init_random_frames`` of them random; ``num_workers > 1`` gives a MultiSyncCollector
     with one env process per worker. The envs are seeded by ``seed + frames_done`` (plus 1000 per
-    worker), so a resumed run reseeds them deterministically."""
+    worker), so a resumed run reseeds them deterministically. ``None`` when no frame is owed (a run
+    stopped during its last batch, resumed for its owed updates and final evaluation)."""
     col = cfg.collector
+    if frames_done >= col.total_frames:
+        return None
     env_seed = cfg.seed + frames_done
 
     def env_maker(seed):

@@ -44,8 +44,9 @@ from omegaconf import DictConfig, OmegaConf
 from .checkpoint import Checkpointer, CheckpointError, hand_over_to_requeue, read_manifest
 from .factories import make_run_logger
 from .logging import close_logger, log_metrics
+from .provenance import code_commit
 from .relaunch import RESTARTED_DIR, RunDirError, current_job_id, plan_launch, read_summary
-from .run_state import EXIT_INTERRUPTED, RunState, prepare_process, resolve_run_dir
+from .run_state import EXIT_INTERRUPTED, RunState, checkpoint_is_final, prepare_process, resolve_run_dir
 
 __all__ = ["RunContext", "exit_if_interrupted"]
 
@@ -144,7 +145,7 @@ class RunContext:
                     f"{str(self.run_dir)!r} already holds another run: {err} Launch into another run dir, or "
                     f"start over there with restart=true (its records are moved to {RESTARTED_DIR}/<time>/)."
                 ) from None
-            if int(manifest["step"]) >= total:
+            if checkpoint_is_final(manifest, total):
                 self.already_finished, self._finished_ckpt = True, self.resume_from
                 self.resume_from = None
                 return
@@ -227,6 +228,7 @@ class RunContext:
             "best_eval": state.best_eval,
             "elapsed_s": state.elapsed(),
             **state.session(),
+            "code_commit": code_commit(),  # the code of this session (the study tools' provenance)
         }
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
         close_logger(self.logger)

@@ -52,6 +52,7 @@ __all__ = [
     "EXIT_INTERRUPTED",
     "SKIPPED_RUN_PARTS",
     "RunState",
+    "checkpoint_is_final",
     "find_run_dirs",
     "prepare_process",
     "resolve_run_dir",
@@ -241,6 +242,22 @@ class RunState:
         with open(run_dir / "evaluations.jsonl", "w") as f:
             f.writelines(json.dumps(row) + "\n" for row in self.evaluations)
 
+    def is_final(self, total: int) -> bool:
+        """Whether this state is a finished run of ``total`` steps: :attr:`step` reached ``total``, the
+        final evaluation was recorded there, and no update is owed (a stop during an online run's last
+        batch, or before its final evaluation, leaves a state at ``total`` that is not final: a resume
+        does the owed updates and the final evaluation).
+
+        Examples:
+            >>> s = RunState(unit="updates", updates=100, last_eval=90)
+            >>> s.is_final(100)
+            False
+            >>> s.last_eval = 100
+            >>> s.is_final(100), s.is_final(200)
+            (True, False)
+        """
+        return self.step >= total and self.last_eval == self.step and self.update_credit < 1.0
+
     # ------------------------------------------------------------------ state and checkpoints
     def state_dict(self) -> dict:
         """Every field (with :attr:`elapsed_s` brought up to now) and the layout version."""
@@ -290,8 +307,8 @@ class RunState:
 
         Raises :class:`~torchrl_atq.recipes.checkpoint.CheckpointError` if the checkpoint does not
         fit (see :meth:`Checkpointer.load`), was written by an older version of the recipes, its
-        run state cannot be read, or it is already at ``total`` (the config value ``total_key``):
-        nothing would be left to run.
+        run state cannot be read, or it is a finished run of ``total`` steps (the config value
+        ``total_key``; :meth:`is_final`): nothing would be left to run.
         """
         manifest = read_manifest(path)
         missing = sorted(set(objects) - set(manifest.get("objects", [])))
@@ -305,8 +322,30 @@ class RunState:
             self.load_state_dict(counters)
         except ValueError as err:
             raise CheckpointError(f"Checkpoint {str(path)!r} cannot be resumed: {err}") from None
-        if self.step >= total:
+        if self.is_final(total):
             raise CheckpointError(
                 f"The checkpoint {str(path)!r} is at {self.step} {self.unit}, already >= {total_key}={total}: "
                 f"the run is finished (raise {total_key} to train longer)."
             )
+
+
+def checkpoint_is_final(manifest: Mapping[str, Any], total: int) -> bool:
+    """Whether a checkpoint (its :func:`~torchrl_atq.recipes.checkpoint.read_manifest`) holds a finished
+    run of ``total`` steps: :meth:`RunState.is_final` on its counters. A checkpoint at ``total`` whose
+    run stopped before its final evaluation, or with updates owed, is not final: launched again, it
+    continues. Without a readable run state (older code), reaching ``total`` counts as final.
+
+    Examples:
+        >>> counters = {**RunState(unit="updates", updates=100, last_eval=90).state_dict(), "elapsed_s": 0.0}
+        >>> checkpoint_is_final({"step": 100, "counters": counters}, 100)
+        False
+        >>> checkpoint_is_final({"step": 100, "counters": {**counters, "last_eval": 100}}, 100)
+        True
+    """
+    counters = manifest.get("counters") or {}
+    try:
+        state = RunState(unit=counters.get("unit", "frames"))
+        state.load_state_dict(counters)
+    except (ValueError, TypeError):
+        return int(manifest["step"]) >= total
+    return state.is_final(total)
