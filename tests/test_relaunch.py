@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 from torchrl_atq.recipes.checkpoint import read_manifest
-from torchrl_atq.recipes.relaunch import RESTARTED_DIR, RunDirError
+from torchrl_atq.recipes.relaunch import LOCK_FILE, RESTARTED_DIR, RunDirError
 from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -68,11 +68,11 @@ def _evals(run_dir, unit="frames"):
 
 
 def _snapshot(run_dir):
-    """Every file of a run's records (not Hydra's own .hydra/ and job log) with its bytes."""
+    """Every file of a run's records (not Hydra's own .hydra/ and job log, nor the lock) with its bytes."""
     out = {}
     for p in sorted(run_dir.rglob("*")):
         rel = p.relative_to(run_dir)
-        if p.is_file() and rel.parts[0] != ".hydra" and p.suffix != ".log":
+        if p.is_file() and rel.parts[0] != ".hydra" and p.suffix != ".log" and p.name != LOCK_FILE:
             out[str(rel)] = p.read_bytes()
     return out
 
@@ -125,6 +125,31 @@ def test_online_sigterm_then_the_same_command_continues(tmp_path):
     assert summary["finished"] and summary["frames"] == 400 and summary["replay_buffer_len"] == 400
     assert summary["updates"] == 400 - 100 + 50  # one update per frame from the batch that reaches frame 100
     assert _evals(run_dir) == [100, 200, 300, 400]  # each evaluation exactly once
+
+
+def test_a_second_launch_into_a_live_run_is_refused(tmp_path):
+    """Two processes never write one run: the same command while the run is alive (a second shell,
+    orphaned workers of a stopped launcher) is refused and writes nothing; once the run has stopped,
+    launching again continues it."""
+    from torchrl_atq.recipes.relaunch import plan_launch
+
+    run_dir = tmp_path / "run"
+    cmd = [ONLINE, *TINY, "collector.total_frames=1000000", f"hydra.run.dir={run_dir}"]  # alive throughout
+    log = tmp_path / "first.txt"
+    with open(log, "w") as f:
+        proc = subprocess.Popen([sys.executable, *map(str, cmd)], stdout=f, stderr=subprocess.STDOUT, env=_env())
+    try:
+        assert _wait_for_text(lambda: [run_dir / "evaluations.jsonl"], "return", proc), log.read_text()[-3000:]
+        busy = _launch([*cmd, "restart=true"], tmp_path)  # not even restart=true may touch it
+        assert proc.poll() is None
+        assert busy.returncode != 0 and f"is in use: pid {proc.pid} " in busy.stderr, busy.stderr[-3000:]
+        assert not (run_dir / RESTARTED_DIR).exists()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=120) == EXIT_INTERRUPTED, log.read_text()[-3000:]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert plan_launch(run_dir).kind == "continue"  # the lock went with the process
 
 
 def test_online_stop_in_the_last_batch_continues_to_the_final_evaluation(tmp_path):

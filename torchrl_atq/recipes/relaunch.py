@@ -13,6 +13,12 @@ The same command run twice in the same run dir (an up-arrow in a shell, a sweep 
   checkpoint): refused with :class:`RunDirError`, whose message names ``restart=true`` (and
   ``resume=<older checkpoint>`` where one exists). Nothing is appended to such a dir.
 
+One process at a time: a run holds :data:`LOCK_FILE` in its run dir (:func:`lock_run_dir`, an
+``flock`` the system drops when the process ends, however it ends), and a launch into a run dir that
+another live process holds is refused before anything is read or written. Orphaned workers (a
+``joblib_local`` launcher stopped alone leaves its workers training) or a second shell on the same
+command can then never write into one run at the same time.
+
 ``restart=true`` starts over explicitly: the old records are moved to ``<run dir>/.restarted/<stamp>/``
 (:func:`move_records_aside`), never deleted. Inside a submitit job, the requeue of the job that
 restarted (same job id, recorded in ``.restarted/job_id``) continues its own run instead of
@@ -35,9 +41,11 @@ Examples:
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import shutil
+import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +53,8 @@ from pathlib import Path
 from torchrl_atq.recipes.checkpoint import CheckpointError, find_checkpoint, read_manifest
 
 __all__ = [
+    "LOCK_FILE",
+    "lock_run_dir",
     "RESTARTED_DIR",
     "RUN_RECORDS",
     "LaunchPlan",
@@ -59,6 +69,9 @@ __all__ = [
 RUN_RECORDS = ("config.yaml", "evaluations.jsonl", "summary.json", "logs", "checkpoints")
 #: where ``restart=true`` moves the records of the run it replaces (under the run dir)
 RESTARTED_DIR = ".restarted"
+#: the file a running run holds locked in its run dir (holder: "pid <pid> on <host>"; not a record)
+LOCK_FILE = ".lock"
+_HELD_BY_THIS_PROCESS: dict = {}
 
 
 class RunDirError(CheckpointError):
@@ -84,6 +97,52 @@ class LaunchPlan:
     @property
     def finished(self) -> bool:
         return self.kind == "finished"
+
+
+def lock_run_dir(run_dir: str | os.PathLike):
+    """Take the run dir for this process: an exclusive, non-blocking ``flock`` on ``<run_dir>/.lock``,
+    held while the returned file stays open (keep a reference; the system releases it when the process
+    ends). Raises :class:`RunDirError` naming the holder if another live process holds it. Where the
+    file system has no ``flock`` (some network mounts), returns ``None`` and the run goes on unlocked.
+
+    Examples:
+        >>> import subprocess, sys, tempfile
+        >>> root = Path(tempfile.mkdtemp())
+        >>> held = lock_run_dir(root)
+        >>> lock_run_dir(root) is held  # this process may run there again
+        True
+        >>> other = "import fcntl, sys; fcntl.flock(open(sys.argv[1], 'a'), fcntl.LOCK_EX | fcntl.LOCK_NB)"
+        >>> subprocess.run([sys.executable, "-c", other, str(root / LOCK_FILE)], capture_output=True).returncode
+        1
+        >>> held.close()  # what the end of the run does
+        >>> subprocess.run([sys.executable, "-c", other, str(root / LOCK_FILE)]).returncode  # free again
+        0
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    key = str(run_dir.resolve())
+    if key in _HELD_BY_THIS_PROCESS and not _HELD_BY_THIS_PROCESS[key].closed:
+        return _HELD_BY_THIS_PROCESS[key]  # runs one after another in one process (tests, notebooks)
+    handle = open(run_dir / LOCK_FILE, "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        holder = handle.read().strip() or "another process"
+        handle.close()
+        raise RunDirError(
+            f"{str(run_dir)!r} is in use: {holder} is running a run there. Nothing was read or written. "
+            "Wait for it to end, or stop it (SIGTERM: it checkpoints at the next update), then launch again."
+        ) from None
+    except OSError:
+        handle.close()
+        return None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"pid {os.getpid()} on {socket.gethostname()}\n")
+    handle.flush()
+    _HELD_BY_THIS_PROCESS[key] = handle
+    return handle
 
 
 def current_job_id() -> str | None:

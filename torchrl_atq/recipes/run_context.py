@@ -45,7 +45,7 @@ from .checkpoint import Checkpointer, CheckpointError, hand_over_to_requeue, rea
 from .factories import make_run_logger
 from .logging import close_logger, log_metrics
 from .provenance import code_commit
-from .relaunch import RESTARTED_DIR, RunDirError, current_job_id, plan_launch, read_summary
+from .relaunch import RESTARTED_DIR, RunDirError, current_job_id, lock_run_dir, plan_launch, read_summary
 from .run_state import EXIT_INTERRUPTED, RunState, checkpoint_is_final, prepare_process, resolve_run_dir
 
 __all__ = ["RunContext", "exit_if_interrupted"]
@@ -92,6 +92,7 @@ class RunContext:
         self.cfg = cfg
         self.device = prepare_process(cfg.device, cfg.num_threads, cfg.seed)
         self.run_dir, self.resume_from = resolve_run_dir(cfg.resume, run_dir)
+        self._lock = lock_run_dir(self.run_dir)  # one process per run dir; released when this one ends
         self.relaunched = False  # continuing the run found in run_dir, without resume=
         self.already_finished = False
         self._finished_ckpt: Path | None = None
@@ -184,7 +185,15 @@ class RunContext:
             "(restart=true starts it over).",
             flush=True,
         )
+        self.release()
         return summary
+
+    def release(self) -> None:
+        """Let other processes launch into the run dir (:func:`~torchrl_atq.recipes.relaunch.lock_run_dir`);
+        :meth:`finish` and :meth:`finished_summary` call it, and the system does when the process ends."""
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
 
     def open_logger(self, group: str | None = None):
         """Open the run's logger (:func:`~torchrl_atq.recipes.factories.make_run_logger`); on a resume,
@@ -232,6 +241,7 @@ class RunContext:
         }
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
         close_logger(self.logger)
+        self.release()
         if interrupted is not None:
             print(
                 f"Stopped by {interrupted} at {state.step} {state.unit}; checkpoint {checkpoint}. "
