@@ -81,6 +81,9 @@ logger:
   log_interval_updates: 1000
 
 hydra:
+  callbacks:
+    forward_stop_to_workers:  # joblib_local: a SIGTERM to the launcher reaches its runs
+      _target_: torchrl_atq.recipes.sweep_signals.ForwardStopToWorkers
   run:
     dir: runs/offline/${dataset.name}/${algo.name}-${estimator.kind}/frac${dataset.fraction}/seed${seed}/${now:%Y%m%d-%H%M%S}
   sweep:

@@ -90,6 +90,9 @@ compile:
   cudagraphs: false              # CUDA graphs: only with fixed shapes (sac, or qmc/mc with a fixed base level)
 
 hydra:
+  callbacks:
+    forward_stop_to_workers:  # joblib_local: a SIGTERM to the launcher reaches its runs
+      _target_: torchrl_atq.recipes.sweep_signals.ForwardStopToWorkers
   run:
     dir: runs/${env.name}/${estimator.kind}/seed${seed}/${now:%Y%m%d-%H%M%S}
   sweep:

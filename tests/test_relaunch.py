@@ -305,6 +305,47 @@ def test_offline_stop_relaunch_and_finished_relaunch(tmp_path, cheetah_file):
     assert _snapshot(run_dir) == before
 
 
+# ------------------------------------------------------------------------------------ joblib launcher
+def test_sigterm_to_a_joblib_launcher_stops_its_runs_with_checkpoints(tmp_path):
+    """A SIGTERM to the joblib_local launcher alone reaches its workers (ForwardStopToWorkers): no worker
+    trains on as an orphan (every run dir's lock is soon free), the job not yet started never starts,
+    the first run to return stopped with its SIGTERM checkpoint, and a launch again would continue both
+    runs (one whose stop checkpoint loky cut short continues from its previous checkpoint)."""
+    from torchrl_atq.recipes.relaunch import lock_run_dir, plan_launch
+
+    sweep = tmp_path / "sweep"
+    jobs = ["-m", "hydra/launcher=joblib_local", "hydra.launcher.n_jobs=2", "seed=0,1,2"]
+    cmd = [ONLINE, *jobs, *TINY, "collector.total_frames=1000000", f"hydra.sweep.dir={sweep}"]
+    log = tmp_path / "launcher.txt"
+    with open(log, "w") as f:
+        launcher = subprocess.Popen([sys.executable, *map(str, cmd)], stdout=f, stderr=subprocess.STDOUT, env=_env())
+    try:
+        t0 = time.time()
+        while len(list(sweep.glob("*/evaluations.jsonl"))) < 2 and launcher.poll() is None and time.time() - t0 < 240:
+            time.sleep(0.2)
+        assert launcher.poll() is None, log.read_text()[-3000:]
+        launcher.send_signal(signal.SIGTERM)
+        launcher.wait(timeout=120)
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+    runs = _sweep_runs(sweep)
+    assert len(runs) == 2, log.read_text()[-3000:]  # the third job never started
+    stopped = [json.loads((r / "summary.json").read_text()) for r in runs if (r / "summary.json").is_file()]
+    assert stopped and all(s["interrupted"] == "SIGTERM" and not s["finished"] for s in stopped), stopped
+    assert all(read_manifest(s["run_dir"])["step"] == s["frames"] for s in stopped)
+    for run in runs:
+        t0 = time.time()
+        while True:  # the worker has exited: its lock is free
+            try:
+                lock_run_dir(run).close()
+                break
+            except RunDirError:
+                assert time.time() - t0 < 60, "a worker went on running after its launcher stopped"
+                time.sleep(0.2)
+        assert plan_launch(run).kind == "continue"
+
+
 # ------------------------------------------------------------------------------------ submitit launcher
 SUBMITIT = [
     "-m",
