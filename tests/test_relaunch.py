@@ -25,6 +25,7 @@ import pytest
 from torchrl_atq.recipes.checkpoint import read_manifest
 from torchrl_atq.recipes.relaunch import LOCK_FILE, RESTARTED_DIR, RunDirError
 from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED
+from torchrl_atq.recipes.sweep_signals import child_pids
 
 ROOT = Path(__file__).resolve().parents[1]
 ONLINE = ROOT / "sota_scripts" / "atq_sac_online.py"
@@ -375,18 +376,6 @@ def test_submitit_sweep_launched_again_keeps_both_records(tmp_path):
     assert logs.count("Already finished") == 2
 
 
-def _children(pid):
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            out.append(int(stat.parent.name))
-    return out
-
-
 def test_submitit_jobs_stopped_by_the_scheduler_are_requeued_and_finish(tmp_path):
     """Job 0's task gets SIGUSR2 (a time limit), job 1's controller SIGTERM (forwarded to its task, as at
     a preemption): each checkpoints, submitit requeues it, and the requeued job continues in its own run
@@ -406,7 +395,7 @@ def test_submitit_jobs_stopped_by_the_scheduler_are_requeued_and_finish(tmp_path
                 job = int(out.parent.name)  # submitit_local: the job id is its controller's pid
                 if job not in sent and "frames=200" in out.read_text(errors="replace"):
                     if not sent:
-                        tasks = _children(job)
+                        tasks = child_pids(job)
                         assert len(tasks) == 1
                         os.kill(tasks[0], signal.SIGUSR2)
                         sent[job] = "SIGUSR2"

@@ -25,25 +25,31 @@ from pathlib import Path
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-__all__ = ["ForwardStopToWorkers", "worker_pids"]
+__all__ = ["ForwardStopToWorkers", "child_pids", "worker_pids"]
 
 #: the signals passed on: a stop (SIGTERM) and SLURM's warning before a time limit (SIGUSR2)
 FORWARDED = (signal.SIGTERM, signal.SIGUSR2)
 
 
-def worker_pids(parent: int) -> list[int]:
-    """The pids of the loky worker processes (joblib's) whose parent is ``parent`` (from ``/proc``;
-    loky's resource trackers are not workers)."""
+def child_pids(parent: int, *, cmdline_has: bytes = b"") -> list[int]:
+    """The pids of the processes whose parent is ``parent`` (from ``/proc``), only those whose command
+    line contains ``cmdline_has`` if given."""
     out = []
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
-            cmdline = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ")
+            cmdline = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ") if cmdline_has else b""
         except (OSError, ValueError, IndexError):
             continue
-        if ppid == parent and b"popen_loky" in cmdline:
+        if ppid == parent and cmdline_has in cmdline:
             out.append(int(stat.parent.name))
     return sorted(out)
+
+
+def worker_pids(parent: int) -> list[int]:
+    """The pids of the loky worker processes (joblib's) whose parent is ``parent`` (loky's resource
+    trackers are not workers)."""
+    return child_pids(parent, cmdline_has=b"popen_loky")
 
 
 class ForwardStopToWorkers(Callback):
