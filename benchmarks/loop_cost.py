@@ -46,10 +46,24 @@ import numpy as np
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-PHASES = ("collection", "replay_extend", "replay_sample", "update", "evaluation", "logging", "checkpoint", "other")
+PHASES = (
+    "collection",
+    "replay_extend",
+    "replay_sample",
+    "first_updates",
+    "update",
+    "evaluation",
+    "logging",
+    "checkpoint",
+    "other",
+)
+#: the first update calls, timed apart: a compiled arm compiles (and recompiles once) in them
+FIRST_UPDATES = 3
 RECIPE_ARMS = {
     "sac": ["estimator=sac"],
+    "sac_compiled": ["estimator=sac", "compile.compile=true"],
     "atq_b1": ["estimator=atq", "estimator.base_level=1"],
+    "atq_b1_compiled": ["estimator=atq", "estimator.base_level=1", "compile.compile=true"],
     "qmc32": ["estimator=qmc", "estimator.base_level=5"],
 }
 
@@ -99,6 +113,19 @@ class _TimedCollector:
         return getattr(self._collector, name)
 
 
+class _FirstCallsApart:
+    """The update step, its first :data:`FIRST_UPDATES` calls timed as ``first_updates`` (where a compiled
+    arm compiles), the others as ``update``."""
+
+    def __init__(self, step, clock: PhaseClock) -> None:
+        self._step, self._clock, self._calls = step, clock, 0
+
+    def __call__(self, batch):
+        self._calls += 1
+        with self._clock("first_updates" if self._calls <= FIRST_UPDATES else "update"):
+            return self._step(batch)
+
+
 def run_recipe(arm: str, args, work: Path, profile: bool = False) -> dict:
     from hydra import compose, initialize_config_dir
 
@@ -137,7 +164,7 @@ def run_recipe(arm: str, args, work: Path, profile: bool = False) -> dict:
         return rb
 
     def make_update_step(*a, **k):
-        return clock.wrap("update", real["make_update_step"](*a, **k))
+        return _FirstCallsApart(real["make_update_step"](*a, **k), clock)
 
     patched = {
         "make_collector": make_collector,
@@ -151,6 +178,7 @@ def run_recipe(arm: str, args, work: Path, profile: bool = False) -> dict:
         setattr(script, name, value)
     for name, phase in ctx_methods.items():
         setattr(RunContext, name, _timed_method(clock, phase, originals[name]))
+    torch._dynamo.reset()  # a compiled arm compiles in its own run, not on an earlier arm's cache
     profiler = cProfile.Profile() if profile else None
     try:
         t0 = time.perf_counter()
@@ -363,6 +391,17 @@ def machine() -> str:
     return f"{model}, torch {torch.__version__}, {torch.get_num_threads()} thread(s)"
 
 
+def _per_update_ms(r: dict) -> float:
+    """Milliseconds per update after the first ones (a compiled arm's steady cost)."""
+    return 1000 * r["seconds"]["update"] / max(r["calls"]["update"], 1)
+
+
+def _steady_total(r: dict) -> float:
+    """The whole job with its first updates at the steady per-update cost: without compiling."""
+    c = r["calls"]["first_updates"]
+    return r["total_s"] - r["seconds"]["first_updates"] + c * _per_update_ms(r) / 1000
+
+
 def report(results: list[dict], out: Path | None) -> list[dict]:
     rows = []
     by_arm = {r["arm"]: r for r in results}
@@ -387,32 +426,57 @@ def report(results: list[dict], out: Path | None) -> list[dict]:
     print("\nper call")
     for r in results:
         s, c = r["seconds"], r["calls"]
-        per_update = 1000 * s["update"] / max(r["updates"], 1)
+        per_update = _per_update_ms(r)
         per_sample = 1000 * s["replay_sample"] / max(c["replay_sample"], 1)
         per_step = 1000 * s["collection"] / max(r["frames"], 1)
         print(
-            f"  {r['arm']:>7}: update {per_update:.2f} ms, replay sample {per_sample:.3f} ms, collection "
-            f"{per_step:.3f} ms/frame, points/update {r['mean_points_per_update']:.2f}, total {r['total_s']:.1f} s, "
-            f"best eval {r['final_eval']:.1f}"
+            f"  {r['arm']:>15}: update {per_update:.2f} ms, first {c['first_updates']} updates "
+            f"{s['first_updates']:.1f} s, "
+            f"replay sample {per_sample:.3f} ms, collection {per_step:.3f} ms/frame, points/update "
+            f"{r['mean_points_per_update']:.2f}, total {r['total_s']:.1f} s (compile excluded "
+            f"{_steady_total(r):.1f} s), best eval {r['final_eval']:.1f}"
         )
         for key, value in (("ms_per_update", per_update), ("ms_per_sample", per_sample), ("ms_per_frame", per_step)):
             rows.append({"arm": r["arm"], "phase": key, "seconds": None, "s_per_1k_frames": round(value, 4)})
-    print("\nratios (goals printed, not asserted)")
-    if "plain" in by_arm and "sac" in by_arm:
-        p, s = by_arm["plain"], by_arm["sac"]
-        print(f"  whole job, recipe SAC / plain: {s['total_s'] / p['total_s']:.2f}x (goal <= 1.2x, stretch <= 1.0x)")
-        for phase in PHASES:
-            if p["seconds"][phase] > 0:
-                print(f"    {phase}: {s['seconds'][phase] / p['seconds'][phase]:.2f}x")
-    if "sac" in by_arm:
-        base = by_arm["sac"]["seconds"]["update"] / by_arm["sac"]["updates"]
-        for arm, goal in (("atq_b1", 1.2), ("qmc32", 1.8)):
+        rows.append(
+            {
+                "arm": r["arm"],
+                "phase": "whole job, compile excluded",
+                "seconds": round(_steady_total(r), 3),
+                "s_per_1k_frames": round(_steady_total(r) / (r["frames"] / 1000), 4),
+            }
+        )
+    print("\nratios (goals printed, not asserted; 'compile excluded': the first updates at the steady per-update cost)")
+    if "plain" in by_arm:
+        p = by_arm["plain"]
+        for arm in ("sac", "sac_compiled"):
             if arm in by_arm:
-                ratio = by_arm[arm]["seconds"]["update"] / by_arm[arm]["updates"] / base
-                print(f"  update, {arm} / recipe SAC: {ratio:.2f}x (goal <= {goal}x)")
-                rows.append({"arm": arm, "phase": "update_vs_sac", "seconds": None, "s_per_1k_frames": round(ratio, 4)})
-                total = by_arm[arm]["total_s"] / by_arm["sac"]["total_s"]
-                print(f"  whole job, {arm} / recipe SAC: {total:.2f}x")
+                s = by_arm[arm]
+                print(
+                    f"  whole job, recipe {arm} / plain: {s['total_s'] / p['total_s']:.2f}x, compile excluded "
+                    f"{_steady_total(s) / p['total_s']:.2f}x (goal <= 1.2x, stretch <= 1.0x)"
+                )
+                for phase in PHASES:
+                    if p["seconds"][phase] > 0:
+                        print(f"    {phase}: {s['seconds'][phase] / p['seconds'][phase]:.2f}x")
+    for base_arm, pairs in (
+        ("sac", (("atq_b1", 1.2), ("qmc32", 1.8), ("sac_compiled", None))),
+        ("sac_compiled", (("atq_b1_compiled", 1.2),)),
+        ("atq_b1", (("atq_b1_compiled", None),)),
+    ):
+        if base_arm not in by_arm:
+            continue
+        base = _per_update_ms(by_arm[base_arm])
+        for arm, goal in pairs:
+            if arm in by_arm:
+                ratio = _per_update_ms(by_arm[arm]) / base
+                text = f" (goal <= {goal}x)" if goal else ""
+                print(f"  update, {arm} / recipe {base_arm}: {ratio:.2f}x{text}")
+                rows.append(
+                    {"arm": arm, "phase": f"update_vs_{base_arm}", "seconds": None, "s_per_1k_frames": round(ratio, 4)}
+                )
+                total = by_arm[arm]["total_s"] / by_arm[base_arm]["total_s"]
+                print(f"  whole job, {arm} / recipe {base_arm}: {total:.2f}x")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         path = out / "loop_cost.csv"
@@ -427,7 +491,9 @@ def report(results: list[dict], out: Path | None) -> list[dict]:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--arms", nargs="+", default=["plain", "sac", "atq_b1", "qmc32"])
+    parser.add_argument(
+        "--arms", nargs="+", default=["plain", "sac", "sac_compiled", "atq_b1", "atq_b1_compiled", "qmc32"]
+    )
     parser.add_argument("--frames", type=int, default=10_000)
     parser.add_argument("--random-frames", type=int, default=5_000)
     parser.add_argument("--eval-interval", type=int, default=5_000)

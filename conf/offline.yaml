@@ -64,6 +64,12 @@ loss:
   # rows per chunk of that evaluation: auto (CPU: 8192 exact, 16384 bf16/fp16; one chunk elsewhere), null or an int
   actor_chunk_rows: auto
 
+compile:              # torch.compile of the loss (scope loss) or of the whole update: see conf/online.yaml
+  compile: false
+  scope: loss
+  compile_mode: default
+  backend: inductor
+
 eval:
   interval_updates: 10_000       # deterministic rollouts every this many updates (0: only at the end)
   episodes: 5

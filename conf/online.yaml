@@ -85,8 +85,13 @@ logger:
   log_interval_frames: 1000      # training scalars are averaged over this many frames
 
 compile:
-  compile: false                 # torch.compile the update step
+  # torch.compile. scope: loss (the loss's forward, whose backward is compiled with it) or update (the
+  # whole step). On the CPU at 64x64 the loss scope halved SAC's update after 35-55 s of compiling;
+  # ATQ's two-level term recompiles per point count and did not gain (docs/performance.md)
+  compile: false
+  scope: loss
   compile_mode: default
+  backend: inductor              # eager: graph capture only (what the tests use)
   cudagraphs: false              # CUDA graphs: only with fixed shapes (sac, or qmc/mc with a fixed base level)
 
 hydra:

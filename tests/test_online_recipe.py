@@ -328,6 +328,32 @@ def test_resume_restores_state_exactly(script, tmp_path):
     assert resumed["episodes"] > saved["counters"]["episodes"]
 
 
+@pytest.mark.slow
+def test_compiled_loss_trains_resumes_and_repeats(script, tmp_path):
+    """compile.compile=true (inductor, the loss scope): the run records its draws as the eager one does,
+    the same seed gives the same weights, and its checkpoint resumes without compiling."""
+    import shutil
+
+    overrides = TINY + ["env=inverted_pendulum", "estimator=sac", "compile.compile=true", "checkpoint.keep=5"]
+    first = run_inprocess(script, tmp_path / "a", overrides)
+    again = run_inprocess(script, tmp_path / "b", overrides)
+    assert again["best_eval"] == first["best_eval"]
+    assert first["updates"] == expected_updates(200) and first["mean_points_per_update"] == 1.0
+
+    def final_loss(run):
+        ckpt = sorted((tmp_path / run / "checkpoints").glob("step_*"))[-1]
+        return torch.load(ckpt / "state.pt", weights_only=True)["loss"]
+
+    a, b = final_loss("a"), final_loss("b")
+    tensors = [k for k, v in a.items() if isinstance(v, torch.Tensor)]
+    assert tensors and all(torch.equal(a[k], b[k]) for k in tensors)
+
+    shutil.copytree(tmp_path / "a", tmp_path / "copy")
+    mid = tmp_path / "copy" / "checkpoints" / "step_000000000100"
+    resumed = run_inprocess(script, tmp_path / "unused", [*overrides[:-2], "compile.compile=false", f"resume={mid}"])
+    assert resumed["frames"] == 200 and resumed["updates"] == first["updates"]
+
+
 # ------------------------------------------------------------------------------------ corrupt checkpoints
 @pytest.mark.slow
 def test_corrupt_and_missing_checkpoints(script, tmp_path):

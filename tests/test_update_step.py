@@ -164,3 +164,50 @@ def test_a_resume_cannot_change_the_actor_term_precision():
     meta = resume_metadata(cfg, {"obs_dim": 3, "action_dim": 1})
     assert meta["loss.actor_critic_dtype"] == "bfloat16"
     assert "loss.actor_chunk_rows" not in meta and "loss.actor_critic_call" not in meta
+
+
+@pytest.mark.parametrize(
+    "scope, backend",
+    # the loss scope with inductor's real CPU code generation (~35 s of compiling here); the whole-update
+    # scope with dynamo's capture only (the eager backend), which is what breaks when the step changes
+    [("loss", "inductor"), ("update", "eager")],
+)
+def test_compiled_update_follows_the_eager_one(scope, backend):
+    batch = make_batch((16,))
+    eager, compiled = _loss("sac"), _loss("sac")
+    eager_update = SACUpdate(eager, lr=1e-2, max_grad_norm=0.5)
+    compiled_update = SACUpdate(
+        compiled, lr=1e-2, max_grad_norm=0.5, compile=True, compile_scope=scope, compile_backend=backend
+    )
+    assert compiled_update.compile_scope == scope
+    for seed in range(3):
+        torch.manual_seed(seed)
+        eager_update(batch)
+        torch.manual_seed(seed)
+        out = compiled_update(batch)
+    assert compiled_update.num_updates == 3 and not out["loss_actor"].requires_grad
+    # fused kernels round differently: the eager update's parameters up to float32 rounding
+    torch.testing.assert_close(_params(compiled), _params(eager), rtol=1e-5, atol=1e-6)
+    assert not torch.equal(_params(compiled), _params(_loss("sac")))  # it trained
+
+
+def test_bad_compile_arguments():
+    with pytest.raises(ValueError, match="compile_scope must be one of 'loss', 'update', got 'step'"):
+        SACUpdate(_loss(), compile=True, compile_scope="step")
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("online", overrides=["compile.scope=all", "compile.backend=fast", "compile.compile=1"])
+    with pytest.raises(ValueError) as err:
+        check_online_config(cfg)
+    for expected in (
+        "compile.scope must be one of 'loss', 'update', got 'all'",
+        "compile.backend must be a torch",
+        "got 'fast'",
+        "compile.compile must be true or false, got 1",
+    ):
+        assert expected in str(err.value)
+    from torchrl_atq.recipes.offline import check_offline_config
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("offline", overrides=["compile.scope=all"])
+    with pytest.raises(ValueError, match="compile.scope must be one of 'loss', 'update', got 'all'"):
+        check_offline_config(cfg)

@@ -409,6 +409,8 @@ class SharedPointActorTerm:
         """The resolved critic-call path of the actor term: ``"vmap"`` or ``"loop"``."""
         if self._actor_critic_call != "auto":
             return self._actor_critic_call
+        if torch.compiler.is_compiling():  # the loop's per-critic parameter swap is not traceable
+            return "vmap"
         on_cpu = self.log_alpha.device.type == "cpu"
         return "loop" if on_cpu or self.num_qvalue_nets <= self.auto_loop_max_critics else "vmap"
 
@@ -436,14 +438,9 @@ class SharedPointActorTerm:
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         td_out = super().forward(tensordict)
-        sampler = self.sampler
-        stats = {
-            "num_points": float(sampler.last_num_evaluated),
-            "base_level": float(sampler.effective_base_level),
-            "xi": float(sampler.last_xi or 0),
-        }
-        device = self.log_alpha.device
+        stats = self._draw_stats(record_sac_draw=torch.compiler.is_compiling())
         if self.reduction != "none":
+            device = self.log_alpha.device
             for key, value in stats.items():
                 td_out.set(key, torch.tensor(value, device=device))
         elif self.scalar_output_mode == "non_tensor":
@@ -451,9 +448,24 @@ class SharedPointActorTerm:
                 td_out.set_non_tensor(key, value)
         return td_out
 
+    @torch.compiler.disable
+    def _draw_stats(self, record_sac_draw: bool = False) -> dict[str, float]:
+        # outside a compiled graph, once, at the end of the forward: the draw's integers change every
+        # update and would be guarded on, and a graph break inside the actor term splits every frame
+        # around it (a compiled estimator="sac" actor term leaves its one-sample draw to record here)
+        sampler = self.sampler
+        if record_sac_draw and sampler.estimator == "sac":
+            sampler.record_draw(None, 1, 1)
+        return {
+            "num_points": float(sampler.last_num_evaluated),
+            "base_level": float(sampler.effective_base_level),
+            "xi": float(sampler.last_xi or 0),
+        }
+
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict[str, Tensor]]:
         if self.sampler.estimator == "sac":
-            self.sampler.record_draw(None, 1, 1)
+            if not torch.compiler.is_compiling():  # compiled, forward records it after the graph
+                self.sampler.record_draw(None, 1, 1)
             return super().actor_loss(tensordict)
         weights = self._maybe_get_priority_weight(tensordict) if self.actor_uses_priority_weights else None
         with (

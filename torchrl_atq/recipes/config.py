@@ -347,6 +347,24 @@ def check_optim_config(opt, c: Checker, required: Iterable[str] = ()) -> None:
             c.number(f"optim.{key}", opt.get(key), low=0.0, low_open=True)
 
 
+def check_compile_config(comp, c: Checker) -> None:
+    """``compile.compile`` (a bool), ``compile.scope`` (:data:`~torchrl_atq.recipes.update.COMPILE_SCOPES`)
+    and ``compile.backend`` (a torch.compile backend name)."""
+    from torch._dynamo import list_backends
+
+    from torchrl_atq.recipes.update import COMPILE_SCOPES
+
+    if not isinstance(comp.compile, bool):
+        c.fail(f"compile.compile must be true or false, got {comp.compile!r}.")
+    c.choice("compile.scope", comp.get("scope", "loss"), COMPILE_SCOPES)
+    backend = comp.get("backend", "inductor")
+    if backend not in list_backends(exclude_tags=()):
+        c.fail(
+            f"compile.backend must be a torch.compile backend ('inductor', 'aot_eager', 'eager' or another "
+            f"name torch._dynamo.list_backends() gives), got {backend!r}."
+        )
+
+
 def check_schedule_config(cfg, c: Checker, unit: str) -> None:
     """The evaluation, checkpoint and log intervals (in the recipe's ``unit``: frames online, updates
     offline; 0 means never for evaluations and checkpoints), evaluation episodes and checkpoints kept."""
@@ -394,6 +412,7 @@ def check_online_config(cfg) -> None:
     check_schedule_config(cfg, c, unit="frames")
 
     comp = cfg.compile
+    check_compile_config(comp, c)
     if comp.cudagraphs and cfg.estimator.kind in TWO_LEVEL_ESTIMATORS:
         c.fail(
             f"compile.cudagraphs=true needs fixed tensor shapes, but estimator.kind="

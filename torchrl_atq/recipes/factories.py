@@ -29,6 +29,8 @@ Examples:
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector, MultiSyncCollector
@@ -37,7 +39,7 @@ from torchrl.envs import EnvCreator
 
 from ..actor_term import SharedPointActorTerm
 from ..scheduler import BaseLevelScheduler
-from .baselines import BASELINE_ALGOS, make_baseline_loss, update_loss_keys
+from .baselines import BASELINE_ALGOS, SAC_N_ALGOS, make_baseline_loss, update_loss_keys
 from .config import ADAPTIVE
 from .envs import make_env
 from .evaluation import GymnasiumEvalEnv
@@ -127,6 +129,14 @@ def make_update(cfg: DictConfig, loss) -> SACUpdate:
     optim = cfg.optim
     algo = cfg.get("algo")
     compile_cfg = cfg.get("compile") or OmegaConf.create({})
+    kind = (cfg.get("estimator") or {}).get("kind", "sac")
+    if compile_cfg.get("compile", False) and kind != "sac" and (algo is None or algo.name in SAC_N_ALGOS):
+        warnings.warn(
+            f"compile.compile=true with estimator.kind={kind!r}: the actor term recompiles for each new point "
+            "count, and on the CPU the compiled ATQ / QMC update was never faster than the eager one "
+            "(docs/performance.md has what compiling gained and lost per setting).",
+            stacklevel=2,
+        )
     return SACUpdate(
         loss,
         lr=optim.get("lr", 3e-4),
@@ -139,6 +149,8 @@ def make_update(cfg: DictConfig, loss) -> SACUpdate:
         target_update_polyak=optim.target_update_polyak,
         compile=bool(compile_cfg.get("compile", False)),
         compile_mode=compile_cfg.get("compile_mode"),
+        compile_scope=compile_cfg.get("scope", "loss"),
+        compile_backend=compile_cfg.get("backend", "inductor"),
         loss_keys=None if algo is None else update_loss_keys(algo.name),
         adam_betas=tuple(optim.get("adam_betas", (0.9, 0.999))),
         policy_delay=int((cfg.get("loss") or {}).get("policy_delay", 1)),

@@ -20,6 +20,7 @@ from torchrl_atq.recipes.config import (
     ADAPTIVE,
     Checker,
     ConfigError,
+    check_compile_config,
     check_estimator_config,
     check_network_config,
     check_optim_config,
@@ -116,6 +117,7 @@ def check_offline_config(cfg) -> None:
     check_optim_config(opt, c, required=("actor_lr", "critic_lr", "alpha_lr"))  # no shared lr offline
     check_network_config(cfg.network, c)
     check_schedule_config(cfg, c, unit="updates")
+    check_compile_config(cfg.compile, c)
     c.integer("eval.final_episodes", cfg.eval.final_episodes, 1)
     c.integer("eval.max_steps", cfg.eval.max_steps, 1)
     if cfg.estimator.base_level == ADAPTIVE and cfg.scheduler.feed == "eval" and cfg.eval.interval_updates == 0:

@@ -43,11 +43,14 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.objectives import SoftUpdate
 
-__all__ = ["ADAM_IMPLEMENTATIONS", "SACUpdate"]
+__all__ = ["ADAM_IMPLEMENTATIONS", "COMPILE_SCOPES", "SACUpdate"]
 
 #: accepted values of ``SACUpdate(adam=...)``: torch's fused CPU/CUDA kernel, the multi-tensor
 #: (foreach) path, or the per-parameter loop
 ADAM_IMPLEMENTATIONS = ("fused", "foreach", "for_loop")
+
+#: accepted values of ``SACUpdate(compile_scope=...)``: the loss's forward (and its backward), or the whole step
+COMPILE_SCOPES = ("loss", "update")
 
 
 class SACUpdate:
@@ -71,8 +74,15 @@ class SACUpdate:
             (target <- eps * target + (1 - eps) * online).
         adam (str): ``"fused"`` (default; torch's fused kernel, the fastest measured on the
             CPU), ``"foreach"`` or ``"for_loop"``. Same values up to rounding.
-        compile (bool): ``torch.compile`` the update (default False; see docs/RESULTS.md for
-            what it costs and saves on the CPU). compile_mode (str, optional): its ``mode``.
+        compile (bool): ``torch.compile`` (default False; docs/performance.md says what it costs
+            and saves). compile_mode (str, optional): its ``mode``.
+        compile_scope (str): what ``compile=True`` compiles: ``"loss"`` (default) the loss module's
+            forward, whose backward AOTAutograd compiles with it, while the backward call, clipping,
+            Adam and the soft update stay eager; ``"update"`` the whole update step (graph breaks at
+            the backward and the optimizer). On the CPU at 64x64 networks ``"loss"`` halved the
+            SACLoss update after ~35-55 s of compiling and ``"update"`` ran slower than eager.
+        compile_backend (str): the ``torch.compile`` backend (default ``"inductor"``; ``"eager"``
+            captures the graph without generating code: what the tests use).
         loss_keys (sequence of str, optional): the outputs to sum (default: every ``loss_*``); e.g.
             CQL's without ``loss_actor_bc``, the behaviour-cloning warm-up term of CQLLoss.
         adam_betas (tuple of float): Adam's betas (default ``(0.9, 0.999)``; CrossQ: ``(0.5, 0.999)``).
@@ -104,6 +114,8 @@ class SACUpdate:
         adam: str = "fused",
         compile: bool = False,
         compile_mode: str | None = None,
+        compile_scope: str = "loss",
+        compile_backend: str = "inductor",
         loss_keys: Sequence[str] | None = None,
         adam_betas: Sequence[float] = (0.9, 0.999),
         policy_delay: int = 1,
@@ -118,6 +130,10 @@ class SACUpdate:
         betas = tuple(float(b) for b in adam_betas)
         if len(betas) != 2 or not all(0.0 <= b < 1.0 for b in betas):
             raise ValueError(f"adam_betas must be two numbers in [0, 1), got {adam_betas!r}.")
+        if compile_scope not in COMPILE_SCOPES:
+            raise ValueError(
+                f"compile_scope must be one of {', '.join(map(repr, COMPILE_SCOPES))}, got {compile_scope!r}."
+            )
         if adam not in ADAM_IMPLEMENTATIONS:
             raise ValueError(f"adam must be one of {', '.join(map(repr, ADAM_IMPLEMENTATIONS))}, got {adam!r}.")
         for name, value in (("lr", lr), ("actor_lr", actor_lr), ("critic_lr", critic_lr), ("alpha_lr", alpha_lr)):
@@ -152,11 +168,21 @@ class SACUpdate:
         has_targets = any(name.startswith("target_") and name.endswith("_params") for name, _ in loss.named_children())
         self.target_updater = SoftUpdate(loss, eps=target_update_polyak) if has_targets else None
         self.num_updates = 0
-        self._step = torch.compile(self._eager_step, mode=compile_mode, dynamic=True) if compile else self._eager_step
+        self.compile_scope = compile_scope if compile else None
+        # the loss's forward: shapes static until one changes (ATQ's point count), then dynamic
+        options = {"backend": compile_backend}
+        if compile_backend == "inductor":
+            options["mode"] = compile_mode
+        if compile and isinstance(getattr(type(loss), "target_entropy", None), property):
+            _ = loss.target_entropy  # SACLoss registers this buffer on first use: a compiled graph would not
+        self._forward = torch.compile(loss, **options) if self.compile_scope == "loss" else loss
+        self._step = self._eager_step
+        if self.compile_scope == "update":
+            self._step = torch.compile(self._eager_step, dynamic=True, **options)
 
     def _eager_step(self, batch: TensorDictBase) -> TensorDictBase:
         if self.num_updates % self.policy_delay == 0:  # every update, or every policy_delay-th one
-            out = self.loss(batch)
+            out = self._forward(batch)
             keys = self.loss_keys
             if keys is None:
                 keys = [key for key in out.keys() if isinstance(key, str) and key.startswith("loss_")]
