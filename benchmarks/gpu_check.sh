@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One GPU check, under 8 minutes on one GPU (each step has a time cap; the caps add up to 460 s): the CUDA tests, the update cost on CUDA (fp32 / bf16 /
+# One GPU check, under 10 minutes on one GPU (each step has a time cap; the caps add up to 570 s): the CUDA tests, the update cost on CUDA (fp32 / bf16 /
 # TF32; vmap vs one call per critic; 2 and 10 critics; n up to 1024), torch.compile and CUDA graphs
 # (inductor's reduce-overhead mode) for fixed-n estimators, and a 2-minute HalfCheetah-v5 ATQ run with
 # the paper's M=10. Writes CSV + markdown under $OUT (default benchmarks/results/gpu/).
@@ -41,8 +41,8 @@ step "update cost, 10 critics (SAC-N): fp32 / bf16, vmap vs loop"
 timeout 60 python benchmarks/update_cost.py --device "$DEVICE" --critics 10 --points $CRITICS10_POINTS --dtypes float32 bfloat16 \
   --critic-calls loop vmap --rounds $ROUNDS --out "$OUT/critics10" || status=1
 
-step "torch.compile (inductor) and CUDA graphs of the update, fixed n"
-timeout 150 python benchmarks/update_cost.py --device "$DEVICE" --compile --critics 2 --points $BIG_POINTS --dtypes bfloat16 \
+step "torch.compile (inductor) and CUDA graphs of the loss and of the whole update, fixed n"
+timeout 200 python benchmarks/update_cost.py --device "$DEVICE" --compile --critics 2 --points $BIG_POINTS --dtypes bfloat16 \
   --rounds $ROUNDS --out "$OUT/compile" || status=1
 
 step "HalfCheetah-v5 ATQ, M=10 (Table 2 beta), ${RUN_S}s"

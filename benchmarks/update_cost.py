@@ -416,10 +416,14 @@ def main_compile(args, device, out):
     cases = [("sac", 1, None)] + [("qmc", n, dt) for n in args.points for dt in args.dtypes]
     # on CUDA also CUDA graphs (inductor's reduce-overhead mode): fixed n, so the shapes are static
     modes = ["default"] + (["reduce-overhead"] if device.type == "cuda" else [])
-    for (estimator, n, dtype), mode in [(c, m) for c in cases for m in modes]:
+    for (estimator, n, dtype), mode, scope in [(c, m, s) for c in cases for m in modes for s in args.compile_scopes]:
+        torch._dynamo.reset()  # each case compiles from scratch: its compile time is its own
         eager = SACUpdate(atq_loss(actor, qvalue, args.critics[0], n, dtype, estimator=estimator))
         compiled = SACUpdate(
-            atq_loss(actor, qvalue, args.critics[0], n, dtype, estimator=estimator), compile=True, compile_mode=mode
+            atq_loss(actor, qvalue, args.critics[0], n, dtype, estimator=estimator),
+            compile=True,
+            compile_mode=mode,
+            compile_scope=scope,
         )
         t0 = time.perf_counter()
         compiled(batch)
@@ -434,6 +438,7 @@ def main_compile(args, device, out):
                 "n": n,
                 "dtype": dtype or "float32",
                 "mode": mode,
+                "scope": scope,
                 "compile_s": round(compile_s, 1),
                 "eager_ms": round(res["eager"][0], 2),
                 "compiled_ms": round(res["compiled"][0], 2),
@@ -474,6 +479,13 @@ def main(argv=None):
     parser.add_argument("--memory", action="store_true", help="peak RSS added by the actor term (subprocesses)")
     parser.add_argument("--memory-probe", nargs=5, help=argparse.SUPPRESS)
     parser.add_argument("--compile", action="store_true", help="torch.compile of the update: compile time, speedup")
+    parser.add_argument(
+        "--compile-scopes",
+        nargs="+",
+        default=["loss", "update"],
+        choices=["loss", "update"],
+        help="with --compile: what is compiled (SACUpdate's compile_scope)",
+    )
     args = parser.parse_args(argv)
     for n in args.points:
         if n < 1 or n & (n - 1):
