@@ -1,4 +1,5 @@
-- algo=atq
-- dataset.fraction=0.5
-- seed=1
 - experiment=cpu_offline_study_medium_replay
+- dataset.fraction=0.5
+- algo=atq
+- seed=1
+- progress_bar=false
