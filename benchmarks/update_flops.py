@@ -18,9 +18,9 @@ import csv
 from pathlib import Path
 
 import torch
-from tensordict import TensorDict
 from torch.utils._python_dispatch import TorchDispatchMode
 from torchrl.data import Bounded
+from update_cost import ACT, OBS, make_batch  # the cost benchmark's random batches, same sizes
 
 from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
 from torchrl_atq.recipes.update import SACUpdate
@@ -64,23 +64,13 @@ class MatmulFlops(TorchDispatchMode):
 
 def count(arm: str, cells: int, batch: int, critics: int, updates: int) -> dict:
     torch.manual_seed(0)
-    spec = Bounded(-torch.ones(6), torch.ones(6), (6,))
-    actor, qvalue = make_sac_models(17, spec, num_cells=cells)
+    spec = Bounded(-torch.ones(ACT), torch.ones(ACT), (ACT,))
+    actor, qvalue = make_sac_models(OBS, spec, num_cells=cells)
     loss = make_atq_loss(actor, qvalue, seed=0, num_qvalue_nets=critics, **ARMS[arm])
     update = SACUpdate(loss)
     flops = points = 0
     for _ in range(updates):
-        data = TensorDict(
-            {
-                "observation": torch.randn(batch, 17),
-                "action": spec.rand((batch,)),
-                ("next", "observation"): torch.randn(batch, 17),
-                ("next", "reward"): torch.randn(batch, 1),
-                ("next", "done"): torch.zeros(batch, 1, dtype=torch.bool),
-                ("next", "terminated"): torch.zeros(batch, 1, dtype=torch.bool),
-            },
-            [batch],
-        )
+        data = make_batch(batch, "cpu")
         with MatmulFlops() as counter:
             update(data)
         flops += counter.flops
