@@ -169,12 +169,12 @@ class SACUpdate:
         self.target_updater = SoftUpdate(loss, eps=target_update_polyak) if has_targets else None
         self.num_updates = 0
         self.compile_scope = compile_scope if compile else None
-        # the loss's forward: shapes static until one changes (ATQ's point count), then dynamic
         options = {"backend": compile_backend}
         if compile_backend == "inductor":
             options["mode"] = compile_mode
         if compile and isinstance(getattr(type(loss), "target_entropy", None), property):
             _ = loss.target_entropy  # SACLoss registers this buffer on first use: a compiled graph would not
+        # the loss's forward: shapes static until one changes (ATQ's point count), then dynamic
         self._forward = torch.compile(loss, **options) if self.compile_scope == "loss" else loss
         self._step = self._eager_step
         if self.compile_scope == "update":
