@@ -211,3 +211,19 @@ def test_bad_compile_arguments():
         cfg = compose("offline", overrides=["compile.scope=all"])
     with pytest.raises(ValueError, match="compile.scope must be one of 'loss', 'update', got 'all'"):
         check_offline_config(cfg)
+
+
+def test_compiling_a_shared_point_estimator_warns_and_sac_does_not():
+    import warnings
+
+    from torchrl_atq.recipes.factories import make_update
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        atq = compose("online", overrides=["estimator=atq", "compile.compile=true"])
+        sac = compose("online", overrides=["estimator=sac", "compile.compile=true"])
+    with pytest.warns(UserWarning, match=r"one graph per point count, and past dynamo's recompile limit \(8\)"):
+        update = make_update(atq, _loss("atq"))
+    assert update.compile_scope == "loss"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        assert make_update(sac, _loss("sac")).compile_scope == "loss"

@@ -132,9 +132,10 @@ def make_update(cfg: DictConfig, loss) -> SACUpdate:
     kind = (cfg.get("estimator") or {}).get("kind", "sac")
     if compile_cfg.get("compile", False) and kind != "sac" and (algo is None or algo.name in SAC_N_ALGOS):
         warnings.warn(
-            f"compile.compile=true with estimator.kind={kind!r}: the actor term recompiles for each new point "
-            "count, and on the CPU the compiled ATQ / QMC update was never faster than the eager one "
-            "(docs/performance.md has what compiling gained and lost per setting).",
+            f"compile.compile=true with estimator.kind={kind!r}: the actor term compiles one graph per point "
+            "count, and past dynamo's recompile limit (8) it runs eagerly; on the CPU the compiled ATQ / QMC "
+            "update was never faster than the eager one (docs/performance.md has what compiling gained and "
+            "lost per setting, and why).",
             stacklevel=2,
         )
     return SACUpdate(
