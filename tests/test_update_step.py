@@ -221,9 +221,39 @@ def test_compiling_a_shared_point_estimator_warns_and_sac_does_not():
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         atq = compose("online", overrides=["estimator=atq", "compile.compile=true"])
         sac = compose("online", overrides=["estimator=sac", "compile.compile=true"])
-    with pytest.warns(UserWarning, match=r"one graph per point count, and past dynamo's recompile limit \(8\)"):
+    with pytest.warns(UserWarning, match=r"compiled ATQ / QMC update was never faster than the eager one"):
         update = make_update(atq, _loss("atq"))
     assert update.compile_scope == "loss"
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)
         assert make_update(sac, _loss("sac")).compile_scope == "loss"
+
+
+def test_compiled_atq_loss_traces_the_point_count_once_and_follows_the_eager_one():
+    """Compiled, the actor term calls the critics one by one (functional calls) and the point count is
+    a dynamic size: once a second count has been seen, new counts and base levels do not recompile
+    (the vmap over the critics fixed the count in each graph, and past dynamo's recompile limit the
+    actor term ran eagerly)."""
+    eager, compiled = _loss("atq"), _loss("atq")
+    eager_update = SACUpdate(eager, lr=1e-2, max_grad_norm=0.5)
+    compiled_update = SACUpdate(compiled, lr=1e-2, max_grad_norm=0.5, compile=True, compile_backend="eager")
+    counts = set()
+
+    def both(base_level, updates, seed):
+        for loss in (eager, compiled):
+            loss.sampler.base_level = base_level
+        for i in range(updates):
+            torch.manual_seed(seed + i)
+            eager_update(make_batch((16,), seed=seed + i))
+            torch.manual_seed(seed + i)
+            compiled_update(make_batch((16,), seed=seed + i))
+            counts.add(compiled.sampler.last_num_evaluated)
+            assert compiled.sampler.last_num_evaluated == eager.sampler.last_num_evaluated
+
+    both(3, 3, 0)  # M=4, b=3: 16 points; the first updates build SACLoss's lazy state
+    both(2, 6, 10)  # b=2: 4 or 16 points, the second count makes the size dynamic
+    seen = set(counts)
+    with torch.compiler.set_stance("fail_on_recompile"):
+        both(1, 12, 20)  # b=1: 2, 6 or 16 points, without recompiling
+    assert counts - seen, f"no new point count was drawn at b=1 ({sorted(counts)})"
+    torch.testing.assert_close(_params(compiled), _params(eager), rtol=1e-5, atol=1e-6)

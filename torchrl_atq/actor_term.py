@@ -409,8 +409,8 @@ class SharedPointActorTerm:
         """The resolved critic-call path of the actor term: ``"vmap"`` or ``"loop"``."""
         if self._actor_critic_call != "auto":
             return self._actor_critic_call
-        if torch.compiler.is_compiling():  # the loop's per-critic parameter swap is not traceable
-            return "vmap"
+        if torch.compiler.is_compiling():  # traced as functional calls, with the point count dynamic
+            return "loop"
         on_cpu = self.log_alpha.device.type == "cpu"
         return "loop" if on_cpu or self.num_qvalue_nets <= self.auto_loop_max_critics else "vmap"
 
@@ -430,6 +430,21 @@ class SharedPointActorTerm:
             self.qvalue_network, (None, 0), randomness=self.vmap_randomness, pseudo_vmap=True
         )
 
+    def _critics_one_by_one(self, td_q: TensorDictBase, params: TensorDictBase) -> TensorDictBase:
+        """The ``"loop"`` path inside a compiled graph: one ``torch.func.functional_call`` per critic
+        with its slice of the stacked ``params``, returning ``state_action_value [critics, *rows, ...]``
+        as the eager loop does. Dynamo traces it with the point count as a dynamic size; TorchRL's
+        per-critic parameter swap of the eager loop recompiles on every call, and the vmap over the
+        critics fixes the point count in each graph (one graph per count, up to the recompile limit)."""
+        key = self.tensor_keys.state_action_value
+        values = [
+            torch.func.functional_call(
+                self.qvalue_network, dict(params[i].flatten_keys(".").items()), (td_q.copy(),)
+            ).get(key)
+            for i in range(params.shape[0])
+        ]
+        return TensorDict({key: torch.stack(values)}, batch_size=[len(values), *td_q.batch_size])
+
     @property
     def estimator(self) -> str:
         """The estimator kind of the actor term (the sampler's)."""
@@ -438,29 +453,34 @@ class SharedPointActorTerm:
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         td_out = super().forward(tensordict)
-        stats = self._draw_stats(record_sac_draw=torch.compiler.is_compiling())
-        if self.reduction != "none":
-            device = self.log_alpha.device
+        as_tensors = self.reduction != "none"
+        device = self.log_alpha.device if as_tensors else None
+        stats = self._draw_stats(record_sac_draw=torch.compiler.is_compiling(), device=device)
+        if as_tensors:
             for key, value in stats.items():
-                td_out.set(key, torch.tensor(value, device=device))
+                td_out.set(key, value)
         elif self.scalar_output_mode == "non_tensor":
             for key, value in stats.items():
                 td_out.set_non_tensor(key, value)
         return td_out
 
     @torch.compiler.disable
-    def _draw_stats(self, record_sac_draw: bool = False) -> dict[str, float]:
+    def _draw_stats(self, record_sac_draw: bool = False, device=None) -> dict:
         # outside a compiled graph, once, at the end of the forward: the draw's integers change every
-        # update and would be guarded on, and a graph break inside the actor term splits every frame
-        # around it (a compiled estimator="sac" actor term leaves its one-sample draw to record here)
+        # update and would be guarded on (so they leave as tensors when a device is given), and a graph
+        # break inside the actor term splits every frame around it (a compiled estimator="sac" actor
+        # term leaves its one-sample draw to record here)
         sampler = self.sampler
         if record_sac_draw and sampler.estimator == "sac":
             sampler.record_draw(None, 1, 1)
-        return {
+        stats = {
             "num_points": float(sampler.last_num_evaluated),
             "base_level": float(sampler.effective_base_level),
             "xi": float(sampler.last_xi or 0),
         }
+        if device is None:
+            return stats
+        return {key: torch.tensor(value, device=device) for key, value in stats.items()}
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[Tensor, dict[str, Tensor]]:
         if self.sampler.estimator == "sac":
@@ -535,7 +555,10 @@ class SharedPointActorTerm:
         first = next(iter(actions.values()))
         params = self.qvalue_network_params.detach()  # as the TorchRL actor terms (views, no copy)
         cast = _autocast_dtype(first.device, self.actor_critic_dtype, next(iter(params.values(True, True))).dtype)
-        call = self._loop_qnetworkN0 if self.actor_critic_call == "loop" else getattr(self, self.critics_vmap_attr)
+        if self.actor_critic_call == "vmap":
+            call = getattr(self, self.critics_vmap_attr)
+        else:
+            call = self._critics_one_by_one if torch.compiler.is_compiling() else self._loop_qnetworkN0
         rows = (first.shape[0], *tensordict.shape)
         td_q = tensordict.select(*self.qvalue_network.in_keys, strict=False).expand(*rows)
         for key, value in actions.items():

@@ -70,11 +70,12 @@ class ATQSACLoss(SharedPointActorTerm, SACLoss):
         actor_critic_call (str): how the actor term calls the critic ensemble on the ``[n, N]``
             batch: ``"vmap"`` (SACLoss's vmap over the ensemble), ``"loop"`` (one call per critic,
             TorchRL's pseudo-vmap) or ``"auto"`` (default: ``"loop"`` when the critics live on the
-            CPU or number at most ``auto_loop_max_critics``, ``"vmap"`` otherwise;
-            ``deactivate_vmap=True`` always loops). Both give the same values; on a 2-core CPU the
-            loop measured 1.4-2.9x faster at n >= 16 for 2 and for 10 critics
-            (``benchmarks/update_cost.py``, docs/RESULTS.md). Either way the points are never
-            looped over.
+            CPU or number at most ``auto_loop_max_critics``, ``"vmap"`` otherwise, and inside
+            ``torch.compile`` the loop, whose calls are then ``torch.func.functional_call`` per critic,
+            which keeps the point count a dynamic size; ``deactivate_vmap=True`` always loops). Both
+            give the same values; on a 2-core CPU the loop measured 1.4-2.9x faster at n >= 16 for 2
+            and for 10 critics (``benchmarks/update_cost.py``, docs/RESULTS.md). Either way the points
+            are never looped over.
         actor_critic_dtype (torch.dtype or str, optional): precision of the critic evaluations on
             the ``[n, N]`` rows of the actor term. ``None`` (default): the critics' own dtype, exact.
             ``torch.bfloat16`` / ``torch.float16`` (or ``"bfloat16"`` / ``"float16"``): those

@@ -132,10 +132,9 @@ def make_update(cfg: DictConfig, loss) -> SACUpdate:
     kind = (cfg.get("estimator") or {}).get("kind", "sac")
     if compile_cfg.get("compile", False) and kind != "sac" and (algo is None or algo.name in SAC_N_ALGOS):
         warnings.warn(
-            f"compile.compile=true with estimator.kind={kind!r}: the actor term compiles one graph per point "
-            "count, and past dynamo's recompile limit (8) it runs eagerly; on the CPU the compiled ATQ / QMC "
-            "update was never faster than the eager one (docs/performance.md has what compiling gained and "
-            "lost per setting, and why).",
+            f"compile.compile=true with estimator.kind={kind!r}: on the CPU the compiled ATQ / QMC update was "
+            "never faster than the eager one (inductor's ReLU-mask kernels on the points x states rows; "
+            "docs/performance.md has what compiling gained and lost per setting).",
             stacklevel=2,
         )
     return SACUpdate(
