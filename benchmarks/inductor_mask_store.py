@@ -22,13 +22,12 @@ from __future__ import annotations
 
 import argparse
 import csv
-import platform
 import statistics
-import subprocess
 import time
 from pathlib import Path
 
 import torch
+from loop_cost import machine  # the loop benchmark's machine line (lscpu model, torch, threads)
 
 KERNELS = {
     "mask x<=0 (bool store)": lambda x: x <= 0,
@@ -36,17 +35,6 @@ KERNELS = {
     "relu + its mask": lambda x: (torch.relu(x), torch.relu(x) <= 0),
 }
 MODES = ("eager", "compiled", "compiled, cpp.simdlen=1")
-
-
-def cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name:"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def as_tuple(out) -> tuple:
@@ -82,10 +70,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print(
-        f"machine: {cpu_model()}, cpu capability {torch.backends.cpu.get_cpu_capability()}, "
-        f"torch {torch.__version__}, {args.threads} thread(s)"
-    )
+    print(f"machine: {machine()}, cpu capability {torch.backends.cpu.get_cpu_capability()}")
     rows = []
     for n_rows in args.rows:
         x = torch.randn(n_rows, args.features)
