@@ -39,7 +39,7 @@ from torchrl_atq.recipes.offline import (
     reference_scores_from_config,
 )
 from torchrl_atq.recipes.replay import make_replay_buffer
-from torchrl_atq.recipes.run_context import RunContext, exit_if_interrupted
+from torchrl_atq.recipes.run_context import RunContext, exit_if_interrupted, skip_if_sweep_stopped
 from torchrl_atq.recipes.scores import normalized_score
 
 #: the loss outputs averaged into the training log (those a loss does not have are skipped)
@@ -48,6 +48,8 @@ OFFLINE_LOGGED_KEYS = (*LOGGED_LOSS_KEYS, "base_level", "loss_cql", "loss_value"
 
 @hydra.main(config_path="../conf", config_name="offline", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    if skip_if_sweep_stopped():  # a job of a joblib sweep stopped before it began: it starts next launch
+        return
     exit_if_interrupted(train(cfg, Path(HydraConfig.get().runtime.output_dir)))  # exit status 75 if stopped
 
 

@@ -42,11 +42,13 @@ from torchrl_atq.recipes.factories import (
     replay_keys,
 )
 from torchrl_atq.recipes.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar
-from torchrl_atq.recipes.run_context import RunContext, exit_if_interrupted
+from torchrl_atq.recipes.run_context import RunContext, exit_if_interrupted, skip_if_sweep_stopped
 
 
 @hydra.main(version_base="1.3", config_path="../conf", config_name="online")
 def main(cfg: DictConfig) -> None:
+    if skip_if_sweep_stopped():  # a job of a joblib sweep stopped before it began: it starts next launch
+        return
     exit_if_interrupted(train(cfg, Path(HydraConfig.get().runtime.output_dir)))  # exit status 75 if stopped
 
 

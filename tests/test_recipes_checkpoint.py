@@ -127,6 +127,31 @@ def test_graceful_interrupt_second_ctrl_c_aborts():
     assert signal.getsignal(signal.SIGINT) is previous
 
 
+def test_graceful_interrupt_keeps_the_first_stop_and_takes_over_one_a_sweep_worker_kept():
+    from torchrl_atq.recipes.sweep_signals import PendingStop, catches_signal
+
+    previous = signal.getsignal(signal.SIGTERM)
+    pending = PendingStop()
+    signal.signal(signal.SIGTERM, pending)
+    try:
+        assert catches_signal(os.getpid(), signal.SIGTERM)
+        os.kill(os.getpid(), signal.SIGTERM)  # between two runs of a joblib worker: kept, not fatal
+        assert pending.signal_name == "SIGTERM"
+        with GracefulInterrupt() as stop:
+            assert stop.requested and stop.signal_name == "SIGTERM"  # the next run stops at once
+            assert pending.signal_name is None  # taken over, not kept for the run after
+            os.kill(os.getpid(), signal.SIGUSR2)
+            assert stop.signal_name == "SIGTERM"
+        assert signal.getsignal(signal.SIGTERM) is pending
+        with GracefulInterrupt() as stop:
+            assert not stop.requested
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGTERM)  # a Ctrl-C a sweep launcher passed on as SIGTERM
+            assert stop.signal_name == "SIGINT"
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def test_truncate_csv_logs(tmp_path):
     scalars = tmp_path / "scalars"
     scalars.mkdir()

@@ -25,7 +25,7 @@ import pytest
 from torchrl_atq.recipes.checkpoint import read_manifest
 from torchrl_atq.recipes.relaunch import LOCK_FILE, RESTARTED_DIR, RunDirError
 from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED
-from torchrl_atq.recipes.sweep_signals import child_pids
+from torchrl_atq.recipes.sweep_signals import STOP_FILE, child_pids
 
 ROOT = Path(__file__).resolve().parents[1]
 ONLINE = ROOT / "sota_scripts" / "atq_sac_online.py"
@@ -307,35 +307,44 @@ def test_offline_stop_relaunch_and_finished_relaunch(tmp_path, cheetah_file):
 
 
 # ------------------------------------------------------------------------------------ joblib launcher
-def test_sigterm_to_a_joblib_launcher_stops_its_runs_with_checkpoints(tmp_path):
-    """A SIGTERM to the joblib_local launcher alone reaches its workers (ForwardStopToWorkers): no worker
-    trains on as an orphan (every run dir's lock is soon free), the job not yet started never starts,
-    the first run to return stopped with its SIGTERM checkpoint, and a launch again would continue both
-    runs (one whose stop checkpoint loky cut short continues from its previous checkpoint)."""
-    from torchrl_atq.recipes.relaunch import lock_run_dir, plan_launch
+@pytest.mark.parametrize("stop", ["SIGTERM to the launcher", "Ctrl-C to the process group"])
+def test_a_stopped_joblib_sweep_checkpoints_every_running_run_and_the_same_command_finishes_it(tmp_path, stop):
+    """A SIGTERM to the joblib_local launcher alone, or a Ctrl-C in its terminal (SIGINT to the launcher
+    and its workers at once): every running run stops with its checkpoint (joblib does not end the
+    others when the first returns), the job not yet started never starts, the launcher waits for them
+    and exits 75; no worker trains on as an orphan. Launched again, the sweep finishes with every
+    evaluation of every run exactly once."""
+    from torchrl_atq.recipes.relaunch import lock_run_dir
 
     sweep = tmp_path / "sweep"
     jobs = ["-m", "hydra/launcher=joblib_local", "hydra.launcher.n_jobs=2", "seed=0,1,2"]
-    cmd = [ONLINE, *jobs, *TINY, "collector.total_frames=1000000", f"hydra.sweep.dir={sweep}"]
+    cmd = [ONLINE, *jobs, *TINY, "collector.total_frames=600", f"hydra.sweep.dir={sweep}"]
     log = tmp_path / "launcher.txt"
     with open(log, "w") as f:
-        launcher = subprocess.Popen([sys.executable, *map(str, cmd)], stdout=f, stderr=subprocess.STDOUT, env=_env())
+        launcher = subprocess.Popen(
+            [sys.executable, *map(str, cmd)], stdout=f, stderr=subprocess.STDOUT, env=_env(), start_new_session=True
+        )
     try:
         t0 = time.time()
         while len(list(sweep.glob("*/evaluations.jsonl"))) < 2 and launcher.poll() is None and time.time() - t0 < 240:
             time.sleep(0.2)
         assert launcher.poll() is None, log.read_text()[-3000:]
-        launcher.send_signal(signal.SIGTERM)
-        launcher.wait(timeout=120)
+        if stop.startswith("SIGTERM"):
+            launcher.send_signal(signal.SIGTERM)
+        else:
+            os.killpg(launcher.pid, signal.SIGINT)  # what a terminal sends on Ctrl-C
+        assert launcher.wait(timeout=120) == EXIT_INTERRUPTED, log.read_text()[-3000:]
     finally:
         if launcher.poll() is None:
-            launcher.kill()
+            os.killpg(launcher.pid, signal.SIGKILL)
     runs = _sweep_runs(sweep)
     assert len(runs) == 2, log.read_text()[-3000:]  # the third job never started
-    stopped = [json.loads((r / "summary.json").read_text()) for r in runs if (r / "summary.json").is_file()]
-    assert stopped and all(s["interrupted"] == "SIGTERM" and not s["finished"] for s in stopped), stopped
-    assert all(read_manifest(s["run_dir"])["step"] == s["frames"] for s in stopped)
+    assert "Not started: the sweep was stopped" in log.read_text()
+    name = "SIGTERM" if stop.startswith("SIGTERM") else "SIGINT"
     for run in runs:
+        summary = json.loads((run / "summary.json").read_text())
+        assert summary["interrupted"] == name and not summary["finished"], summary
+        assert read_manifest(run / "checkpoints")["step"] == summary["frames"] < 600  # its stop checkpoint
         t0 = time.time()
         while True:  # the worker has exited: its lock is free
             try:
@@ -344,7 +353,15 @@ def test_sigterm_to_a_joblib_launcher_stops_its_runs_with_checkpoints(tmp_path):
             except RunDirError:
                 assert time.time() - t0 < 60, "a worker went on running after its launcher stopped"
                 time.sleep(0.2)
-        assert plan_launch(run).kind == "continue"
+    again = _launch(cmd, tmp_path)
+    assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
+    runs = _sweep_runs(sweep)
+    assert len(runs) == 3 and not (sweep / STOP_FILE).exists()
+    for run in runs:
+        summary = json.loads((run / "summary.json").read_text())
+        assert summary["finished"] and summary["frames"] == 600 and summary["replay_buffer_len"] == 600
+        assert summary["updates"] == 600 - 100 + 50  # from the batch that reaches init_random_frames
+        assert _evals(run) == [100, 200, 300, 400, 500, 600]
 
 
 # ------------------------------------------------------------------------------------ submitit launcher

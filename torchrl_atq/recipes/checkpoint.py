@@ -361,7 +361,9 @@ class GracefulInterrupt:
     the loop then checkpoints at its next update boundary and stops. A second Ctrl-C raises
     ``KeyboardInterrupt`` at once. The previous handlers (inside a submitit job, submitit's own) are
     restored on exit, and :func:`hand_over_to_requeue` passes a SIGTERM or preemption stop on to
-    submitit's requeue handler. Only installed in the main thread (elsewhere it is a no-op flag).
+    submitit's requeue handler. A stop that a joblib sweep worker received before the block (kept by
+    :class:`~torchrl_atq.recipes.sweep_signals.PendingStop`) counts as requested on entry. Only
+    installed in the main thread (elsewhere it is a no-op flag).
 
     Examples:
         >>> import os, signal
@@ -383,8 +385,9 @@ class GracefulInterrupt:
     def _handler(self, signum, frame) -> None:
         if signum == signal.SIGINT and self.requested:
             raise KeyboardInterrupt
+        if not self.requested:  # the first stop names it (a Ctrl-C a sweep launcher passes on as SIGTERM)
+            self.signal_name = signal.Signals(signum).name
         self.requested = True
-        self.signal_name = signal.Signals(signum).name
 
     def __enter__(self) -> GracefulInterrupt:
         import threading
@@ -392,6 +395,11 @@ class GracefulInterrupt:
         if threading.current_thread() is threading.main_thread():
             for sig in {signal.SIGTERM, signal.SIGINT, preempt_signal()}:
                 self._previous[sig] = signal.signal(sig, self._handler)
+            for previous in self._previous.values():
+                kept = getattr(previous, "signal_name", None)  # a sweep worker's PendingStop
+                if kept is not None and not self.requested:
+                    self.requested, self.signal_name = True, kept
+                    previous.signal_name = None
         return self
 
     def __exit__(self, *exc) -> None:

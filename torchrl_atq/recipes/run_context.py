@@ -47,19 +47,34 @@ from .logging import close_logger, log_metrics
 from .provenance import code_commit
 from .relaunch import RESTARTED_DIR, RunDirError, current_job_id, lock_run_dir, plan_launch, read_summary
 from .run_state import EXIT_INTERRUPTED, RunState, checkpoint_is_final, prepare_process, resolve_run_dir
+from .sweep_signals import joblib_sweep_dir, sweep_stop_requested
 
-__all__ = ["RunContext", "exit_if_interrupted"]
+__all__ = ["RunContext", "exit_if_interrupted", "skip_if_sweep_stopped"]
 
 
 def exit_if_interrupted(summary: Mapping[str, Any]) -> None:
     """End the process when the run of ``summary`` stopped before its end; a recipe's Hydra ``main``
     calls it last. Inside a submitit job stopped by its preemption / time-limit signal or SIGTERM, the
     job is handed to submitit's own checkpoint-and-requeue handler (the requeued job continues from
-    the checkpoint just written, see :mod:`~torchrl_atq.recipes.relaunch`); otherwise the exit status is
-    :data:`~torchrl_atq.recipes.run_state.EXIT_INTERRUPTED` (75, resumable)."""
+    the checkpoint just written, see :mod:`~torchrl_atq.recipes.relaunch`). In a job of a joblib sweep
+    it returns: an exit there would make joblib end the other jobs before their checkpoints are written,
+    and the launcher exits with status 75 itself (:mod:`~torchrl_atq.recipes.sweep_signals`). Otherwise
+    the exit status is :data:`~torchrl_atq.recipes.run_state.EXIT_INTERRUPTED` (75, resumable)."""
     if not summary["finished"]:
         hand_over_to_requeue(summary.get("interrupted"))  # returns only where no submitit handler is installed
+        if joblib_sweep_dir() is not None:
+            return
         raise SystemExit(EXIT_INTERRUPTED)
+
+
+def skip_if_sweep_stopped() -> bool:
+    """``True`` (and one line saying so) when this is a job of a joblib sweep whose launcher was told to
+    stop before the job began: the recipe's ``main`` returns without starting the run, which the same
+    command launched again starts (:mod:`~torchrl_atq.recipes.sweep_signals`)."""
+    name = sweep_stop_requested()
+    if name is not None:
+        print(f"Not started: the sweep was stopped by {name}; launch it again to run this job.", flush=True)
+    return name is not None
 
 
 class RunContext:
