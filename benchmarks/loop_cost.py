@@ -3,15 +3,16 @@
 Both arms run the same job at the CPU-study sizes (``conf/experiment/cpu_study_halfcheetah.yaml``):
 HalfCheetah-v5, 64x64 networks, batch 128, ``--random-frames`` uniform random actions, then one update
 per collected frame (100 frames per batch), ``--eval-episodes`` deterministic evaluation episodes every
-``--eval-interval`` frames, a checkpoint every 5k frames (the recipe; the plain loop has none), CSV
-scalars every 1000 frames. The recipe arms are the real ``sota_scripts/atq_sac_online.py`` ``train``
-(Hydra compose of the preset), timed by wrapping what it calls: the collector's iteration (env steps,
-policy, the collector's tensordict work), ``replay_buffer.extend`` / ``sample``, the update step,
-``evaluate``, logging (``RunContext.log`` / ``record_eval``), checkpoints; ``other`` is the loop's own
-remaining time (metric averaging, scheduler, episode bookkeeping). The plain arm is a CleanRL-style loop
-written here: ``gymnasium`` stepping, a preallocated tensor buffer, the same SAC update rule (two critics
-with Polyak targets 0.995, min-double-Q target with the entropy term, tanh-Gaussian actor, learned alpha
-with target entropy -|A|; Adam lr 3e-4, alpha lr 1e-3, gamma 0.99).
+``--eval-interval`` frames (``--eval-envs`` of them side by side, one batched policy call per step), a
+checkpoint every 5k frames (the recipe; the plain loop has none), CSV scalars every 1000 frames. The
+recipe arms are the real ``sota_scripts/atq_sac_online.py`` ``train`` (Hydra compose of the preset),
+timed by wrapping what it calls: the collector's iteration (env steps, policy, the collector's tensordict
+work), ``replay_buffer.extend`` / ``sample``, the update step, ``evaluate``, logging (``RunContext.log``
+/ ``record_eval``), checkpoints; ``other`` is the loop's own remaining time (metric averaging, scheduler,
+episode bookkeeping). The plain arm is a CleanRL-style loop written here: ``gymnasium`` stepping, a
+preallocated tensor buffer, the same SAC update rule (two critics with Polyak targets 0.995, min-double-Q
+target with the entropy term, tanh-Gaussian actor, learned alpha with target entropy -|A|; Adam lr 3e-4,
+alpha lr 1e-3, gamma 0.99).
 
 Arms: ``plain`` (plain SAC), ``sac`` (the recipe, estimator=sac), ``atq_b1`` (the recipe, ATQ with the
 base level fixed at b=1 of M=5: 8.25 evaluated points per update on average), ``qmc32`` (the recipe,
@@ -142,6 +143,7 @@ def run_recipe(arm: str, args, work: Path, profile: bool = False) -> dict:
         f"collector.init_random_frames={args.random_frames}",
         f"eval.interval_frames={args.eval_interval}",
         f"eval.episodes={args.eval_episodes}",
+        f"eval.num_envs={args.eval_envs}",
         "checkpoint.interval_frames=5000",
         "checkpoint.keep=1",
         "progress_bar=false",
@@ -259,6 +261,7 @@ def run_plain(args) -> dict:
     clock = PhaseClock()
     t_start = time.perf_counter()
     env, eval_env = gym.make("HalfCheetah-v5"), gym.make("HalfCheetah-v5")
+    eval_envs = [eval_env] + [gym.make("HalfCheetah-v5") for _ in range(args.eval_envs - 1)]
     env.action_space.seed(args.seed)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     low, high = env.action_space.low, env.action_space.high
@@ -316,6 +319,8 @@ def run_plain(args) -> dict:
         return q_loss.detach(), actor_loss.detach(), alpha_loss.detach()
 
     def evaluate(n_episodes, seed):
+        if args.eval_envs > 1:
+            return evaluate_side_by_side(n_episodes, seed)
         rets = []
         for e in range(n_episodes):
             o, _ = eval_env.reset(seed=seed if e == 0 else None)
@@ -327,6 +332,24 @@ def run_plain(args) -> dict:
                 ret += float(r)
                 done = term or trunc
             rets.append(ret)
+        return float(np.mean(rets))
+
+    def evaluate_side_by_side(n_episodes, seed):
+        # the episodes in waves of args.eval_envs envs, one batched actor call per step (HalfCheetah
+        # episodes all last 1000 steps: no env ends before the others)
+        rets = []
+        for first in range(0, n_episodes, args.eval_envs):
+            k = min(args.eval_envs, n_episodes - first)
+            o = np.stack([e.reset(seed=seed + i if first == 0 else None)[0] for i, e in enumerate(eval_envs[:k])])
+            ret, done = np.zeros(k), False
+            while not done:
+                with torch.no_grad():
+                    a, _ = actor(torch.as_tensor(o, dtype=torch.float32), deterministic=True)
+                steps = [e.step(a_i) for e, a_i in zip(eval_envs[:k], a.numpy(), strict=True)]
+                o = np.stack([st[0] for st in steps])
+                ret += [st[1] for st in steps]
+                done = any(st[2] or st[3] for st in steps)
+            rets.extend(ret.tolist())
         return float(np.mean(rets))
 
     setup = time.perf_counter() - t_start
@@ -402,10 +425,10 @@ def _steady_total(r: dict) -> float:
     return r["total_s"] - r["seconds"]["first_updates"] + c * _per_update_ms(r) / 1000
 
 
-def report(results: list[dict], out: Path | None) -> list[dict]:
+def report(results: list[dict], out: Path | None, eval_envs: int = 1) -> list[dict]:
     rows = []
     by_arm = {r["arm"]: r for r in results}
-    print(f"\nmachine: {machine()}")
+    print(f"\nmachine: {machine()}; evaluation envs side by side: {eval_envs}")
     header = ["phase"] + [r["arm"] for r in results]
     print("\nseconds per 1000 frames (whole run; setup excluded)")
     print("| " + " | ".join(header) + " |")
@@ -481,10 +504,11 @@ def report(results: list[dict], out: Path | None) -> list[dict]:
         out.mkdir(parents=True, exist_ok=True)
         path = out / "loop_cost.csv"
         with open(path, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=["machine", "arm", "phase", "seconds", "s_per_1k_frames"])
+            fields = ["machine", "eval_envs", "arm", "phase", "seconds", "s_per_1k_frames"]
+            writer = csv.DictWriter(f, fieldnames=fields)
             writer.writeheader()
             for row in rows:
-                writer.writerow({"machine": machine(), **row})
+                writer.writerow({"machine": machine(), "eval_envs": eval_envs, **row})
         print(f"\nwrote {path}")
     return rows
 
@@ -498,6 +522,9 @@ def main(argv=None) -> None:
     parser.add_argument("--random-frames", type=int, default=5_000)
     parser.add_argument("--eval-interval", type=int, default=5_000)
     parser.add_argument("--eval-episodes", type=int, default=5)
+    parser.add_argument(
+        "--eval-envs", type=int, default=1, help="eval envs side by side (both arms; 1: as the study presets)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rounds", type=int, default=2, help="repetitions of every arm, interleaved; medians reported")
     parser.add_argument("--profile", nargs="*", default=[], help="recipe arms to run under cProfile (slower)")
@@ -519,7 +546,8 @@ def main(argv=None) -> None:
                 rounds[arm].append(res)
                 if "profile" in res:
                     print(res["profile"])
-    report([median_result(rounds[arm]) for arm in args.arms], Path(args.out) if args.out else None)
+    results = [median_result(rounds[arm]) for arm in args.arms]
+    report(results, Path(args.out) if args.out else None, eval_envs=args.eval_envs)
 
 
 def median_result(results: list[dict]) -> dict:

@@ -74,6 +74,9 @@ eval:
   interval_updates: 10_000       # deterministic rollouts every this many updates (0: only at the end)
   episodes: 5
   final_episodes: 10             # the paper's Table 1 used 100
+  # envs stepped side by side, one policy call on all per step (as conf/online.yaml); 1: one env,
+  # episode after episode (the CPU studies' setting)
+  num_envs: ${eval.episodes}
   max_steps: 1000
 
 checkpoint:

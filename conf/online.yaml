@@ -73,6 +73,10 @@ loss:
 eval:
   interval_frames: 10_000        # 0: no evaluation during training (one at the end)
   episodes: 10
+  # envs stepped side by side, one policy call on all per step (episode j in copy j % num_envs, copy i
+  # seeded seed + 10000 + i): on the 2-core EPYC 0.70 -> 0.22 ms per HalfCheetah step with 5 copies. 1:
+  # one env, episode after episode (the returns of a TorchRL rollout, bit for bit; the CPU studies' setting)
+  num_envs: ${eval.episodes}
 
 checkpoint:
   interval_frames: 50_000        # 0: only at the end and on SIGTERM / Ctrl-C

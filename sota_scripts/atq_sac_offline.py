@@ -63,7 +63,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     probe_env = make_env(cfg.env.name)
     specs = env_specs(probe_env)
     probe_env.close()
-    eval_env = GymnasiumEvalEnv(cfg.env.name, seed=cfg.seed + 10_000, device=device)  # Gymnasium stepped directly
+    # Gymnasium stepped directly, eval.num_envs copies side by side
+    num_eval_envs = int(cfg.eval.get("num_envs", 1))
+    eval_env = GymnasiumEvalEnv(cfg.env.name, seed=cfg.seed + 10_000, device=device, num_envs=num_eval_envs)
     dataset = dataset_from_config(
         cfg.dataset, seed=cfg.seed, obs_dim=specs["obs_dim"], action_dim=specs["action_dim"], env_id=cfg.env.name
     )

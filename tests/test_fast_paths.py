@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
+from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_atq import SobolNormalSampler
 from torchrl_atq.estimators import draw_level, estimator_weights, level_probabilities
@@ -39,6 +40,43 @@ def test_gymnasium_eval_env_gives_the_torchrl_rollout_returns(env_id, max_episod
     assert a["length"] <= 60
     slow.close()
     fast.close()
+
+
+@pytest.mark.parametrize("env_id", ["HalfCheetah-v5", "Hopper-v5", "InvertedPendulum-v5"])
+def test_side_by_side_evaluation_plays_each_copy_s_episodes_as_one_env_alone(env_id):
+    """``num_envs=k``: episode j is the (j // k)-th episode of copy j % k, seeded seed + (j % k), whatever
+    the other copies do (HalfCheetah's are cut at max_steps, Hopper's and InvertedPendulum's terminate,
+    InvertedPendulum's at different steps)."""
+    torch.manual_seed(0)
+    probe = make_env(env_id)
+    specs = env_specs(probe)
+    probe.close()
+    actor, _ = make_sac_models(specs["obs_dim"], specs["action_spec"], num_cells=16)
+    k, n, seed = 3, 7, 11
+    batched = GymnasiumEvalEnv(env_id, seed=seed, max_episode_steps=80, num_envs=k)
+    out = evaluate(batched, actor, num_episodes=n, max_steps=60)
+    batched.set_seed(seed)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        episodes = batched.episodes(actor, n, max_steps=60)
+    batched.close()
+    alone = []
+    for i in range(k):
+        env = GymnasiumEvalEnv(env_id, seed=seed + i, max_episode_steps=80)
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            alone.append(env.episodes(actor, len(range(i, n, k)), max_steps=60))
+        env.close()
+    expected = [alone[j % k][j // k] for j in range(n)]
+    assert [length for _, length in episodes] == [length for _, length in expected]
+    # the same episodes; the actions only differ by the rounding of a batched matmul (float32)
+    assert [r for r, _ in episodes] == pytest.approx([r for r, _ in expected], rel=1e-4, abs=1e-4)
+    assert out["returns"] == [r for r, _ in episodes]  # evaluate() reports them in episode order
+    lengths = {length for _, length in episodes}
+    assert max(lengths) <= 60 and (env_id != "InvertedPendulum-v5" or len(lengths) > 1)  # ends at different steps
+
+
+def test_side_by_side_evaluation_refuses_a_bad_number_of_envs():
+    with pytest.raises(ValueError, match="num_envs must be an int >= 1"):
+        GymnasiumEvalEnv("InvertedPendulum-v5", num_envs=0)
 
 
 @pytest.mark.parametrize("estimator", ["atq", "atq_mc", "qmc", "mc", "stochastic_qmc"])

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import os
 import signal
 import subprocess
@@ -21,6 +22,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from hydra.errors import MissingConfigException
+from omegaconf import OmegaConf
 
 from torchrl_atq.estimators import ESTIMATORS
 from torchrl_atq.recipes.checkpoint import CheckpointError, read_manifest
@@ -272,6 +274,32 @@ def test_sigterm_then_resume_ends_at_total_frames(script, tmp_path):
 
 
 @pytest.mark.slow
+def test_evaluating_side_by_side_changes_the_evaluations_not_the_training(script, tmp_path):
+    """eval.num_envs (default: all eval.episodes side by side) only changes which initial states the
+    evaluation draws: the same seed gives the same weights, frames and episodes as evaluating in one
+    env, and every evaluation averages eval.episodes episodes."""
+    overrides = TINY + ["env=hopper", "estimator=atq", "eval.episodes=3", "checkpoint.keep=1"]
+    side = run_inprocess(script, tmp_path / "side", overrides)
+    one = run_inprocess(script, tmp_path / "one", overrides + ["eval.num_envs=1"])
+    assert OmegaConf.load(tmp_path / "side" / "config.yaml").eval.num_envs == 3
+    for key in ("frames", "updates", "episodes", "replay_buffer_len"):
+        assert side[key] == one[key], key
+    weights = [
+        torch.load(next((tmp_path / name / "checkpoints").glob("step_*")) / "state.pt", weights_only=True)["loss"]
+        for name in ("side", "one")
+    ]
+    for key, value in weights[0].items():
+        if isinstance(value, torch.Tensor):
+            assert torch.equal(value, weights[1][key]), key
+    evals = [
+        [json.loads(line) for line in (tmp_path / name / "evaluations.jsonl").read_text().splitlines()]
+        for name in ("side", "one")
+    ]
+    assert [e["frames"] for e in evals[0]] == [e["frames"] for e in evals[1]] == [100, 200]
+    assert all(e["length"] > 0 and math.isfinite(e["return"]) for e in evals[0])
+
+
+@pytest.mark.slow
 def test_resume_restores_state_exactly(script, tmp_path):
     """A checkpoint restores networks, target networks, alpha, optimizers, the sampler's stream and
     the scheduler bit for bit, and a run resumed from it ends like the uninterrupted one."""
@@ -396,6 +424,7 @@ def test_corrupt_and_missing_checkpoints(script, tmp_path):
         ("estimator.base_level=fast", "estimator.base_level must be 'adaptive' or an integer"),
         ("collector.total_frames=1001", "must be a multiple of collector.frames_per_batch=1000"),
         ("optim.lr=0", "optim.lr must be a finite number > 0"),
+        ("eval.num_envs=0", "eval.num_envs must be an integer >= 1, got 0"),
         ("replay_buffer.storage=disk", "replay_buffer.storage must be one of 'tensor', 'memmap'"),
         ("logger.backend=mlflow", "logger.backend must be one of 'csv', 'tensorboard', 'wandb', 'none'"),
         ("device=cuda:7" if not torch.cuda.is_available() else "device=tpu", "device="),

@@ -38,6 +38,7 @@ eval:
   interval_updates: 1000     # 5 deterministic episodes of 1000 steps
   episodes: 5
   final_episodes: 10
+  num_envs: 1                # one env, episode after episode: as the committed study runs
 checkpoint:
   interval_updates: 5000
   keep: 1

@@ -38,6 +38,7 @@ loss:
 eval:
   interval_frames: 5000
   episodes: 5
+  num_envs: 1               # one env, episode after episode: as the committed study runs
 checkpoint:
   interval_frames: 5000
   keep: 2

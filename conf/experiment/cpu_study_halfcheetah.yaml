@@ -55,6 +55,7 @@ loss:
 eval:
   interval_frames: 5000      # 10 evaluations of 5 x 1000 steps
   episodes: 5
+  num_envs: 1               # one env, episode after episode: as the committed study runs
 checkpoint:
   # every 5k frames, all kept: the SAC seed-0 run's checkpoints are the behaviour policies of the local
   # halfcheetah-medium / medium-replay datasets (make_dataset.py), and every arm's checkpoints are where

@@ -83,6 +83,7 @@ loss:
 eval:
   interval_frames: 2500      # 20 evaluations: the return curve and its area (study.py)
   episodes: 5
+  num_envs: 1               # one env, episode after episode: as the committed study runs
 checkpoint:
   interval_frames: 10_000
   keep: 2

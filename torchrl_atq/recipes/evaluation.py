@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -46,12 +47,21 @@ class GymnasiumEvalEnv:
             Gymnasium's TimeLimit.
         device: where the policy's observations are put (its parameters' device).
         observation_key, action_key: the policy's input and output keys.
+        num_envs: how many copies of the env :func:`evaluate` steps side by side, with one policy call
+            on all of them per step. 1 (the default) gives a TorchRL rollout's returns bit for bit;
+            ``k > 1`` runs episode ``j`` in copy ``j % k``, copy ``i`` seeded with ``seed + i`` (copy 0
+            plays the same first episode as ``num_envs=1``). Another draw of initial states, the same
+            deterministic policy: the mean return estimates the same quantity.
 
     Examples:
         >>> env = GymnasiumEvalEnv("HalfCheetah-v5", seed=3, max_episode_steps=10)
         >>> env.env.spec.id, env.max_episode_steps
         ('HalfCheetah-v5', 10)
         >>> env.close()
+        >>> batched = GymnasiumEvalEnv("HalfCheetah-v5", seed=3, max_episode_steps=10, num_envs=4)
+        >>> len(batched.envs), batched.env is batched.envs[0]
+        (4, True)
+        >>> batched.close()
     """
 
     def __init__(
@@ -63,23 +73,37 @@ class GymnasiumEvalEnv:
         device: torch.device | str = "cpu",
         observation_key: str = "observation",
         action_key: str = "action",
+        num_envs: int = 1,
     ) -> None:
         import gymnasium as gym
 
-        self.env = gym.make(name)
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1 (envs stepped side by side), got {num_envs!r}.")
+        self.envs = [gym.make(name) for _ in range(num_envs)]
+        self.env = self.envs[0]
         self.max_episode_steps = max_episode_steps
         self.device = torch.device(device)
         self.observation_key, self.action_key = observation_key, action_key
         if seed is not None:
             self.set_seed(seed)
 
+    @property
+    def num_envs(self) -> int:
+        return len(self.envs)
+
     def set_seed(self, seed: int) -> None:
-        """Seed the env as TorchRL's ``GymEnv.set_seed`` does: one reset with ``seed``."""
-        self.env.reset(seed=int(seed))
+        """Seed the env as TorchRL's ``GymEnv.set_seed`` does: one reset with ``seed`` (copy ``i`` with
+        ``seed + i``)."""
+        for i, env in enumerate(self.envs):
+            env.reset(seed=int(seed) + i)
+
+    def _limit(self, max_steps: int) -> int:
+        return max_steps if self.max_episode_steps is None else min(max_steps, self.max_episode_steps)
 
     def episode(self, policy, max_steps: int) -> tuple[float, int]:
-        """One episode of ``policy`` (call it in the exploration mode wanted): ``(return, length)``."""
-        limit = max_steps if self.max_episode_steps is None else min(max_steps, self.max_episode_steps)
+        """One episode of ``policy`` in the first copy (call it in the exploration mode wanted):
+        ``(return, length)``."""
+        limit = self._limit(max_steps)
         obs, _ = self.env.reset()
         rewards = []
         for _ in range(limit):
@@ -89,11 +113,48 @@ class GymnasiumEvalEnv:
             rewards.append(reward)
             if terminated or truncated:
                 break
-        # summed as TorchRL's rollout column [T, 1] of float32 rewards
-        return float(torch.tensor(rewards, dtype=torch.float32).unsqueeze(-1).sum()), len(rewards)
+        return _float32_return(rewards), len(rewards)
+
+    def episodes(self, policy, num_episodes: int, max_steps: int) -> list[tuple[float, int]]:
+        """``num_episodes`` episodes, ``(return, length)`` each in episode order: one after another in
+        the single env, or side by side in the copies, one batched policy call per step."""
+        if self.num_envs == 1:
+            return [self.episode(policy, max_steps) for _ in range(num_episodes)]
+        limit = self._limit(max_steps)
+        owed = [len(range(i, num_episodes, self.num_envs)) for i in range(self.num_envs)]  # episodes per copy
+        order = [[] for _ in self.envs]  # each copy's finished episodes
+        obs, rewards, active = {}, {}, []
+        for i, env in enumerate(self.envs):
+            if owed[i]:
+                obs[i], rewards[i] = env.reset()[0], []
+                active.append(i)
+        while active:
+            batch = torch.as_tensor(np.stack([obs[i] for i in active]), dtype=torch.float32, device=self.device)
+            td = TensorDict({self.observation_key: batch}, batch_size=[len(active)])
+            actions = policy(td).get(self.action_key).cpu().numpy()
+            still = []
+            for row, i in enumerate(active):
+                obs[i], reward, terminated, truncated, _ = self.envs[i].step(actions[row])
+                rewards[i].append(reward)
+                if terminated or truncated or len(rewards[i]) >= limit:
+                    order[i].append((_float32_return(rewards[i]), len(rewards[i])))
+                    owed[i] -= 1
+                    if owed[i]:
+                        obs[i], rewards[i] = self.envs[i].reset()[0], []
+                    else:
+                        continue
+                still.append(i)
+            active = still
+        return [order[j % self.num_envs][j // self.num_envs] for j in range(num_episodes)]
 
     def close(self) -> None:
-        self.env.close()
+        for env in self.envs:
+            env.close()
+
+
+def _float32_return(rewards) -> float:
+    """The sum of an episode's rewards as TorchRL's rollout column [T, 1] of float32 rewards sums it."""
+    return float(torch.tensor(rewards, dtype=torch.float32).unsqueeze(-1).sum())
 
 
 @torch.no_grad()
@@ -112,14 +173,16 @@ def evaluate(env, policy, *, num_episodes: int = 10, max_steps: int = 1000) -> d
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}.")
     returns, lengths = [], []
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        for _ in range(num_episodes):
-            if isinstance(env, GymnasiumEvalEnv):
-                ret, length = env.episode(policy, max_steps)
-            else:
+        if isinstance(env, GymnasiumEvalEnv):
+            episodes = env.episodes(policy, num_episodes, max_steps)
+        else:
+            episodes = []
+            for _ in range(num_episodes):
                 td = env.rollout(max_steps, policy, auto_reset=True, break_when_any_done=True, auto_cast_to_device=True)
-                ret, length = float(td["next", "reward"].sum()), int(td.shape[-1])
-            returns.append(ret)
-            lengths.append(length)
+                episodes.append((float(td["next", "reward"].sum()), int(td.shape[-1])))
+    for ret, length in episodes:
+        returns.append(ret)
+        lengths.append(length)
     mean = sum(returns) / len(returns)
     std = math.sqrt(sum((r - mean) ** 2 for r in returns) / len(returns))
     return {"return": mean, "return_std": std, "length": sum(lengths) / len(lengths), "returns": returns}

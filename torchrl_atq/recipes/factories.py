@@ -230,12 +230,14 @@ def make_collector(cfg: DictConfig, actor, frames_done: int = 0, device: torch.d
 def make_eval_env(cfg: DictConfig, frames_done: int = 0, device: torch.device | str = "cpu"):
     """The online recipe's evaluation env, seeded by ``seed + 10_000 + frames_done``: a
     :class:`~torchrl_atq.recipes.evaluation.GymnasiumEvalEnv` (the same returns as a TorchRL env
-    rollout, without its per-step tensordict work), feeding the policy on ``device``."""
+    rollout, without its per-step tensordict work), feeding the policy on ``device``, with
+    ``eval.num_envs`` copies stepped side by side."""
     return GymnasiumEvalEnv(
         cfg.env.name,
         seed=cfg.seed + 10_000 + frames_done,
         max_episode_steps=cfg.collector.max_episode_steps,
         device=device,
+        num_envs=int(cfg.eval.get("num_envs", 1)),
     )
 
 
