@@ -144,6 +144,7 @@ def run_recipe(arm: str, args, work: Path, profile: bool = False) -> dict:
         f"eval.interval_frames={args.eval_interval}",
         f"eval.episodes={args.eval_episodes}",
         f"eval.num_envs={args.eval_envs}",
+        f"collector.num_envs={args.collector_envs}",
         "checkpoint.interval_frames=5000",
         "checkpoint.keep=1",
         "progress_bar=false",
@@ -352,34 +353,59 @@ def run_plain(args) -> dict:
             rets.extend(ret.tolist())
         return float(np.mean(rets))
 
+    k = args.collector_envs
+    if k > 1:  # CleanRL's layout: a Gymnasium SyncVectorEnv, the true last observation from its infos
+        env.close()
+        env = gym.vector.SyncVectorEnv(
+            [lambda: gym.make("HalfCheetah-v5")] * k, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP
+        )
+        env.action_space.seed(args.seed)
     setup = time.perf_counter() - t_start
     t_loop = time.perf_counter()
     obs, _ = env.reset(seed=args.seed)
-    ep_ret, best = 0.0, None
-    for frame in range(1, args.frames + 1):
+    ep_ret, best = np.zeros(k) if k > 1 else 0.0, None
+    for frame in range(k, args.frames + 1, k):
         with clock("collection"):
             if frame <= args.random_frames:
                 act = env.action_space.sample()
             else:
                 with torch.no_grad():
                     act = actor(torch.as_tensor(obs, dtype=torch.float32))[0].numpy()
-            nobs, rew, term, trunc, _ = env.step(act)
-            i = frame - 1
-            buf["obs"][i] = torch.as_tensor(obs)
-            buf["act"][i] = torch.as_tensor(act)
-            buf["rew"][i] = float(rew)
-            buf["next"][i] = torch.as_tensor(nobs)
-            buf["term"][i] = float(term)
-            ep_ret += float(rew)
-            obs = nobs
-            if term or trunc:
-                sums["episode_reward"] += ep_ret
-                obs, _ = env.reset()
-                ep_ret = 0.0
-        if frame > args.random_frames - 100:  # as the recipe: from the 100-frame batch that reaches the random frames
+            nobs, rew, term, trunc, info = env.step(act)
+            rows = slice(frame - k, frame)
+            if k > 1:
+                ended = term | trunc
+                last = nobs.copy()
+                if ended.any():
+                    last[ended] = np.stack(info["final_obs"][ended])
+                buf["obs"][rows] = torch.as_tensor(obs, dtype=torch.float32)
+                buf["act"][rows] = torch.as_tensor(act, dtype=torch.float32)
+                buf["rew"][rows] = torch.as_tensor(rew, dtype=torch.float32).unsqueeze(-1)
+                buf["next"][rows] = torch.as_tensor(last, dtype=torch.float32)
+                buf["term"][rows] = torch.as_tensor(term, dtype=torch.float32).unsqueeze(-1)
+                ep_ret += rew
+                for j in np.flatnonzero(ended):
+                    sums["episode_reward"] += ep_ret[j]
+                    ep_ret[j] = 0.0
+                obs = nobs
+            else:
+                i = frame - 1
+                buf["obs"][i] = torch.as_tensor(obs)
+                buf["act"][i] = torch.as_tensor(act)
+                buf["rew"][i] = float(rew)
+                buf["next"][i] = torch.as_tensor(nobs)
+                buf["term"][i] = float(term)
+                ep_ret += float(rew)
+                obs = nobs
+                if term or trunc:
+                    sums["episode_reward"] += ep_ret
+                    obs, _ = env.reset()
+                    ep_ret = 0.0
+        # as the recipe: one update per frame from the 100-frame batch that reaches the random frames
+        for _ in range(sum(f > args.random_frames - 100 for f in range(frame - k + 1, frame + 1))):
             with clock("replay_sample"):
                 idx = torch.randint(0, frame, (batch,))
-                b = {k: v[idx] for k, v in buf.items()}
+                b = {name: v[idx] for name, v in buf.items()}
             with clock("update"):
                 losses = update(b)
             with clock("other"):
@@ -425,10 +451,10 @@ def _steady_total(r: dict) -> float:
     return r["total_s"] - r["seconds"]["first_updates"] + c * _per_update_ms(r) / 1000
 
 
-def report(results: list[dict], out: Path | None, eval_envs: int = 1) -> list[dict]:
+def report(results: list[dict], out: Path | None, eval_envs: int = 1, collector_envs: int = 1) -> list[dict]:
     rows = []
     by_arm = {r["arm"]: r for r in results}
-    print(f"\nmachine: {machine()}; evaluation envs side by side: {eval_envs}")
+    print(f"\nmachine: {machine()}; envs side by side: {collector_envs} collected, {eval_envs} evaluated")
     header = ["phase"] + [r["arm"] for r in results]
     print("\nseconds per 1000 frames (whole run; setup excluded)")
     print("| " + " | ".join(header) + " |")
@@ -504,11 +530,11 @@ def report(results: list[dict], out: Path | None, eval_envs: int = 1) -> list[di
         out.mkdir(parents=True, exist_ok=True)
         path = out / "loop_cost.csv"
         with open(path, "w", newline="") as f:
-            fields = ["machine", "eval_envs", "arm", "phase", "seconds", "s_per_1k_frames"]
+            fields = ["machine", "collector_envs", "eval_envs", "arm", "phase", "seconds", "s_per_1k_frames"]
             writer = csv.DictWriter(f, fieldnames=fields)
             writer.writeheader()
             for row in rows:
-                writer.writerow({"machine": machine(), "eval_envs": eval_envs, **row})
+                writer.writerow({"machine": machine(), "collector_envs": collector_envs, "eval_envs": eval_envs, **row})
         print(f"\nwrote {path}")
     return rows
 
@@ -524,6 +550,9 @@ def main(argv=None) -> None:
     parser.add_argument("--eval-episodes", type=int, default=5)
     parser.add_argument(
         "--eval-envs", type=int, default=1, help="eval envs side by side (both arms; 1: as the study presets)"
+    )
+    parser.add_argument(
+        "--collector-envs", type=int, default=1, help="envs collected side by side (both arms; 1: as the presets)"
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rounds", type=int, default=2, help="repetitions of every arm, interleaved; medians reported")
@@ -547,7 +576,7 @@ def main(argv=None) -> None:
                 if "profile" in res:
                     print(res["profile"])
     results = [median_result(rounds[arm]) for arm in args.arms]
-    report(results, Path(args.out) if args.out else None, eval_envs=args.eval_envs)
+    report(results, Path(args.out) if args.out else None, eval_envs=args.eval_envs, collector_envs=args.collector_envs)
 
 
 def median_result(results: list[dict]) -> dict:

@@ -22,6 +22,10 @@ collector:
   init_random_frames: 25_000     # uniform random actions before the first update
   frames_per_batch: 1000
   num_workers: 1                 # > 1: MultiSyncCollector with one env per worker process
+  # envs stepped side by side in each worker, one policy call on all per step (TorchRL's GymWrapper over
+  # Gymnasium's SyncVectorEnv): 1.35 -> 0.75 ms per collected HalfCheetah frame with 4 on the 2-core EPYC.
+  # > 1 changes the run: k episodes at a time, eq. 11 fed by whichever finishes last. The presets keep 1.
+  num_envs: 1
   max_episode_steps: 1000
 
 replay_buffer:

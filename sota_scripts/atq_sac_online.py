@@ -128,10 +128,10 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             interval.frames += n_frames
             if scheduler is not None:
                 scheduler.update(batch)
-            done = batch["next", "done"].squeeze(-1)
+            done = batch["next", "done"].squeeze(-1)  # [time] or [envs, time]
             if done.any():
                 returns = batch["next", "episode_reward"].squeeze(-1)[done]
-                latest_return = float(returns[-1])
+                latest_return = float(returns[done.nonzero()[:, -1].argmax()])  # the last to finish in time
                 state.episodes += int(done.sum())
                 averages.add_many("train/episode_reward", returns.tolist())
                 lengths = batch["next", "step_count"].squeeze(-1)[done].float()

@@ -141,11 +141,11 @@ def cmd_medium_replay(args) -> None:
     if ckpt is not None:
         if args.env is not None and args.env != ckpt.env_id:
             raise SystemExit(f"--env {args.env}: the buffer of {ckpt.path} was collected on {ckpt.env_id}.")
-        workers = _collector_workers(ckpt.run_dir)
-        if workers > 1:
+        workers, envs = _collector_setting(ckpt.run_dir, "num_workers"), _collector_setting(ckpt.run_dir, "num_envs")
+        if workers > 1 or envs > 1:
             raise SystemExit(
-                f"{ckpt.run_dir} collected with collector.num_workers={workers}: its replay buffer "
-                "interleaves the workers' episodes; use a run with one worker."
+                f"{ckpt.run_dir} collected with collector.num_workers={workers}, collector.num_envs={envs}: "
+                "its replay buffer interleaves the envs' episodes; use a run with one worker and one env."
             )
         buffer, env_id = ckpt.path / "replay_buffer", ckpt.env_id
         extra.update(
@@ -159,14 +159,14 @@ def cmd_medium_replay(args) -> None:
     write_outputs(args, "medium-replay", env_id, rows, rows_to_episodes(rows), extra)
 
 
-def _collector_workers(run_dir: Path) -> int:
-    """``collector.num_workers`` of a run (its ``config.yaml``; 1 when not recorded)."""
+def _collector_setting(run_dir: Path, name: str) -> int:
+    """``collector.<name>`` (``num_workers``, ``num_envs``) of a run (its ``config.yaml``; 1 when not recorded)."""
     config = run_dir / "config.yaml"
     if not config.is_file():
         return 1
     from omegaconf import OmegaConf
 
-    return int(OmegaConf.select(OmegaConf.load(config), "collector.num_workers", default=1) or 1)
+    return int(OmegaConf.select(OmegaConf.load(config), f"collector.{name}", default=1) or 1)
 
 
 def main(argv=None) -> None:

@@ -79,6 +79,63 @@ def test_side_by_side_evaluation_refuses_a_bad_number_of_envs():
         GymnasiumEvalEnv("InvertedPendulum-v5", num_envs=0)
 
 
+def test_side_by_side_collection_gives_each_copy_the_transitions_of_one_env_alone():
+    """make_env(num_envs=k) through a TorchRL Collector: copy i's rows are, episode by episode, those of a
+    Gymnasium env seeded seed + i replayed action by action: the same observations, rewards, terminations
+    and truncations (Hopper terminates, TimeLimit truncates at max_episode_steps), with RewardSum and
+    StepCounter restarting at every episode. Each episode starts from one of that env's next two resets:
+    in the collector's random frames (init_random_frames) TorchRL 0.14.1 resets a copy whose episode
+    ended a second time (measured: every such episode end in the first batch, none after), which draws
+    another initial state from the same distribution and leaves every transition exact."""
+    import gymnasium as gym
+    import numpy as np
+    from torchrl.collectors import Collector
+
+    name, k, limit, seed = "Hopper-v5", 3, 12, 5
+    torch.manual_seed(0)
+    env = make_env(name, seed=seed, max_episode_steps=limit, num_envs=k)
+    probe = make_env(name)
+    specs = env_specs(probe)
+    probe.close()
+    actor, _ = make_sac_models(specs["obs_dim"], specs["action_spec"], num_cells=16)
+    collector = Collector(env, actor, frames_per_batch=k * 40, total_frames=k * 120, init_random_frames=k * 40)
+    td = torch.cat(list(collector), -1)  # [copies, time]
+    collector.shutdown()
+    assert td.shape == (k, 120)
+    assert td["next", "truncated"].any() and td["next", "terminated"].any()
+    extra_resets = {"terminated": [], "truncated": []}
+    for i in range(k):
+        alone = gym.make(name, max_episode_steps=limit)
+        alone.reset(seed=seed + i)  # set_seed, as GymEnv.set_seed does; the collector then resets
+        obs, _ = alone.reset()
+        ret, steps, ended = 0.0, 0, None
+        for t in range(td.shape[1]):
+            row = td[i, t]
+            if ended is not None:  # a new episode: this reset or the next one
+                extra = 0
+                while not np.allclose(row["observation"].numpy(), obs, atol=1e-5) and extra < 2:
+                    obs, _ = alone.reset()
+                    extra += 1
+                extra_resets[ended].append(extra)
+                ended = None
+            assert torch.allclose(row["observation"], torch.as_tensor(obs, dtype=torch.float32), atol=1e-5), (i, t)
+            obs, reward, terminated, truncated, _ = alone.step(row["action"].double().numpy())
+            ret, steps = ret + reward, steps + 1
+            assert torch.allclose(row["next", "observation"], torch.as_tensor(obs, dtype=torch.float32), atol=1e-5)
+            assert row["next", "reward"].item() == pytest.approx(reward, abs=1e-5)
+            assert (bool(row["next", "terminated"]), bool(row["next", "truncated"])) == (terminated, truncated)
+            assert row["next", "episode_reward"].item() == pytest.approx(ret, abs=1e-3)
+            assert row["next", "step_count"].item() == steps
+            if terminated or truncated:
+                ended = "terminated" if terminated else "truncated"
+                obs, _ = alone.reset()
+                ret, steps = 0.0, 0
+        alone.close()
+    assert set(extra_resets["terminated"]) <= {0, 1} and set(extra_resets["truncated"]) <= {0, 1}
+    assert extra_resets["terminated"] and extra_resets["truncated"]
+    assert sum(extra_resets["truncated"]) < len(extra_resets["truncated"]) / 2  # the policy's frames: one reset
+
+
 @pytest.mark.parametrize("estimator", ["atq", "atq_mc", "qmc", "mc", "stochastic_qmc"])
 def test_sampler_weights_are_the_estimators_whatever_the_order_of_levels(estimator):
     gen = torch.Generator().manual_seed(0)

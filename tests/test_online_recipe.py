@@ -571,16 +571,40 @@ def test_plot_on_produced_logs(estimator_runs, tmp_path):
 
 
 @pytest.mark.slow
-def test_two_collector_workers(script, tmp_path):
-    """collector.num_workers=2 goes through MultiSyncCollector (one env per worker process)."""
-    summary = run_inprocess(
-        script,
-        tmp_path / "run",
-        TINY + ["env=inverted_pendulum", "estimator=atq", "collector.num_workers=2", "eval.interval_frames=0"],
-    )
+@pytest.mark.parametrize(
+    "layout",
+    [
+        ["collector.num_workers=2"],
+        ["collector.num_envs=2"],
+        ["collector.num_workers=2", "collector.num_envs=2", "collector.frames_per_batch=100"],
+    ],
+    ids=["2 workers", "2 envs side by side", "2 workers x 2 envs"],
+)
+def test_collector_layouts_collect_every_frame_and_feed_the_scheduler(script, tmp_path, layout):
+    """collector.num_workers=2 goes through MultiSyncCollector (one env per worker process),
+    collector.num_envs=2 through TorchRL's batched GymWrapper over Gymnasium's SyncVectorEnv, and both
+    together: every frame stored once, the updates owed, finished episodes counted and fed to eq. 11."""
+    overrides = TINY + ["env=inverted_pendulum", "estimator=atq", "eval.interval_frames=0", *layout]
+    summary = run_inprocess(script, tmp_path / "run", overrides)
+    fpb = make_cfg(overrides).collector.frames_per_batch
     assert summary["finished"] and summary["frames"] == 200 and summary["replay_buffer_len"] == 200
-    assert summary["updates"] == expected_updates(200)
+    assert summary["updates"] == expected_updates(200, fpb=fpb)
     assert summary["episodes"] > 0
+    state = torch.load(next((tmp_path / "run" / "checkpoints").glob("step_*")) / "state.pt", weights_only=False)
+    assert state["scheduler"]["num_returns"] > 0
+
+
+def test_a_run_with_envs_side_by_side_is_refused_as_a_medium_replay_source(script, tmp_path):
+    from torchrl_atq.recipes.config import ConfigError
+
+    with pytest.raises(ConfigError, match="must be a multiple of collector.num_workers x collector.num_envs = 3"):
+        check_online_config(make_cfg(TINY + ["collector.num_envs=3"]))
+    run_inprocess(script, tmp_path / "run", TINY + ["env=inverted_pendulum", "estimator=sac", "collector.num_envs=2"])
+    spec = importlib.util.spec_from_file_location("make_dataset", ROOT / "sota_scripts" / "make_dataset.py")
+    make_dataset = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(make_dataset)
+    with pytest.raises(SystemExit, match="collector.num_envs=2: its replay buffer interleaves"):
+        make_dataset.main(["medium-replay", "--buffer", str(tmp_path / "run"), "--out", str(tmp_path / "x.hdf5")])
 
 
 def test_tensorboard_backend(script, tmp_path):

@@ -397,7 +397,13 @@ def check_online_config(cfg) -> None:
             "ends at exactly total_frames)."
         )
     c.integer("collector.init_random_frames", col.init_random_frames, 0)
-    c.integer("collector.num_workers", col.num_workers, 1)
+    ok_workers = c.integer("collector.num_workers", col.num_workers, 1)
+    ok_envs = c.integer("collector.num_envs", col.get("num_envs", 1), 1)
+    if ok_fpb and ok_workers and ok_envs and col.frames_per_batch % (col.num_workers * col.get("num_envs", 1)):
+        c.fail(
+            f"collector.frames_per_batch={col.frames_per_batch} must be a multiple of collector.num_workers x "
+            f"collector.num_envs = {col.num_workers * col.get('num_envs', 1)} (every env steps as often in a batch)."
+        )
     c.integer("collector.max_episode_steps", col.max_episode_steps, 1)
 
     rb = cfg.replay_buffer
@@ -444,6 +450,7 @@ RESUMABLE_CHANGES = (
     "progress_bar",
     "collector.total_frames",
     "collector.num_workers",
+    "collector.num_envs",
     "eval",
     "checkpoint",
     "logger",

@@ -10,11 +10,16 @@ Examples:
 
 from __future__ import annotations
 
+import contextlib
+import logging
+from functools import partial
+
 import torch
 from torchrl.envs import (
     Compose,
     DoubleToFloat,
     GymEnv,
+    GymWrapper,
     InitTracker,
     RewardSum,
     StepCounter,
@@ -31,6 +36,7 @@ def make_env(
     device: torch.device | str = "cpu",
     max_episode_steps: int | None = None,
     from_pixels: bool = False,
+    num_envs: int = 1,
 ) -> TransformedEnv:
     """A :class:`~torchrl.envs.GymEnv` with InitTracker, StepCounter, DoubleToFloat and RewardSum.
 
@@ -40,23 +46,59 @@ def make_env(
         device: the env's device (MuJoCo runs on the CPU; this only moves its outputs).
         max_episode_steps: truncation length (StepCounter); ``None`` keeps Gymnasium's TimeLimit.
         from_pixels: forwarded to GymEnv.
+        num_envs: ``k > 1``: ``k`` copies stepped as one env of batch size ``[k]``, TorchRL's
+            :class:`~torchrl.envs.GymWrapper` over Gymnasium's ``SyncVectorEnv`` (in this process,
+            auto-reset in the same step, which TorchRL reads back as a done step and a reset). Each
+            copy truncates by Gymnasium's TimeLimit at ``max_episode_steps``; seeded, copy ``i`` gets
+            ``seed + i``.
 
     ``RewardSum`` writes ``("next", "episode_reward")`` (the base-level scheduler reads it) and
     ``StepCounter`` ``step_count``.
+
+    Examples:
+        >>> env = make_env("HalfCheetah-v5", seed=0, num_envs=3, max_episode_steps=20)
+        >>> td = env.rollout(4)
+        >>> td.shape, td["next", "step_count"][:, -1].squeeze(-1).tolist()
+        (torch.Size([3, 4]), [4, 4, 4])
+        >>> env.close()
     """
-    base = GymEnv(name, device=device, from_pixels=from_pixels)
-    env = TransformedEnv(
-        base,
-        Compose(
-            InitTracker(),
-            StepCounter(max_steps=max_episode_steps),
-            DoubleToFloat(),
-            RewardSum(),
-        ),
-    )
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        raise ValueError(f"num_envs must be an int >= 1 (envs stepped side by side), got {num_envs!r}.")
+    if num_envs == 1:
+        base = GymEnv(name, device=device, from_pixels=from_pixels)
+        counter = StepCounter(max_steps=max_episode_steps)
+    else:
+        if from_pixels:
+            raise ValueError("from_pixels=True needs num_envs=1 (pixels of several envs side by side are not built).")
+        import gymnasium as gym
+
+        limit = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
+        copies = gym.vector.SyncVectorEnv(
+            [partial(gym.make, name, **limit)] * num_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP
+        )
+        with _torchrl_info_quiet():  # TorchRL logs its check rollout of the final-observation reader
+            base = GymWrapper(copies, device=device)  # TransformedEnv(..., VecGymEnvTransform()): TorchRL's own
+        counter = StepCounter()  # the copies truncate themselves (TimeLimit), in the step they reset
+    transforms = Compose(InitTracker(), counter, DoubleToFloat(), RewardSum())
+    if isinstance(base, TransformedEnv):
+        base.append_transform(transforms)
+        env = base
+    else:
+        env = TransformedEnv(base, transforms)
     if seed is not None:
         env.set_seed(seed)
     return env
+
+
+@contextlib.contextmanager
+def _torchrl_info_quiet():
+    logger = logging.getLogger("torchrl")
+    level = logger.level
+    logger.setLevel(max(level, logging.WARNING))
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
 
 
 def env_specs(env) -> dict:

@@ -203,8 +203,10 @@ def replay_keys(loss) -> list:
 def make_collector(cfg: DictConfig, actor, frames_done: int = 0, device: torch.device | str = "cpu"):
     """A TorchRL collector for the frames still owed after ``frames_done`` (a resumed run), with
     ``collector.init_random_frames`` of them random; ``num_workers > 1`` gives a MultiSyncCollector
-    with one env process per worker. The envs are seeded by ``seed + frames_done`` (plus 1000 per
-    worker), so a resumed run reseeds them deterministically. ``None`` when no frame is owed (a run
+    with one env process per worker, and ``num_envs > 1`` steps that many copies of the env as one
+    batched env in each (:func:`~torchrl_atq.recipes.envs.make_env`). The envs are seeded by
+    ``seed + frames_done`` (plus 1000 per worker, plus ``i`` for copy ``i``), so a resumed run reseeds
+    them deterministically. ``None`` when no frame is owed (a run
     stopped during its last batch, resumed for its owed updates and final evaluation)."""
     col = cfg.collector
     if frames_done >= col.total_frames:
@@ -212,7 +214,9 @@ def make_collector(cfg: DictConfig, actor, frames_done: int = 0, device: torch.d
     env_seed = cfg.seed + frames_done
 
     def env_maker(seed):
-        return lambda: make_env(cfg.env.name, seed=seed, max_episode_steps=col.max_episode_steps)
+        return lambda: make_env(
+            cfg.env.name, seed=seed, max_episode_steps=col.max_episode_steps, num_envs=int(col.get("num_envs", 1))
+        )
 
     kwargs = dict(
         frames_per_batch=col.frames_per_batch,
