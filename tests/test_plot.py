@@ -64,14 +64,19 @@ def test_groups_by_every_setting_that_differs(plot, tmp_path):
     make_run(tmp_path, "a1", online("atq", 1, frames=2000), {"eval_return": ret})  # length: not a setting
     make_run(tmp_path, "a0_big", online("atq", 0, cells=256), {"eval_return": ret})
     make_run(tmp_path, "s0", online("sac", 0, base_level=0), {"eval_return": ret})
+    side = online("atq", 2)
+    side["collector"]["num_envs"] = 4  # resumable, but another run: its own group
+    side["eval"]["num_envs"] = 5  # the evaluation: not a setting
+    make_run(tmp_path, "a2_side", side, {"eval_return": ret})
     out = tmp_path / "fig"
     assert plot.main([str(tmp_path), "--out", str(out)]) == 0
     table = rows((out / "summary.md").read_text())
     got = {(r[1], r[2], r[-1]) for r in table}
     assert got == {
-        ("atq", "2", "estimator.base_level=adaptive, network.num_cells=64"),
-        ("atq", "1", "estimator.base_level=adaptive, network.num_cells=256"),
-        ("sac", "1", "estimator.base_level=0, network.num_cells=64"),
+        ("atq", "2", "collector.num_envs=None, estimator.base_level=adaptive, network.num_cells=64"),
+        ("atq", "1", "collector.num_envs=None, estimator.base_level=adaptive, network.num_cells=256"),
+        ("sac", "1", "collector.num_envs=None, estimator.base_level=0, network.num_cells=64"),
+        ("atq", "1", "collector.num_envs=4, estimator.base_level=adaptive, network.num_cells=64"),
     }
     assert all(r[-2] == "frames" for r in table)
 

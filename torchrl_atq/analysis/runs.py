@@ -60,9 +60,16 @@ BOOKKEEPING_KEYS = (
     "replay_buffer.scratch_dir",
     "study",
 )
+#: what a resumed run may change that still makes another run: how many envs collect side by side
+RUN_CHANGING_RESUMABLE = ("collector.num_workers", "collector.num_envs")
 #: keys that do not separate the groups of a plot: the bookkeeping, what a resumed run may change
-#: (run lengths, the evaluation schedule, how the critics are called) and the offline run length
-PLOT_FREE_KEYS = (*BOOKKEEPING_KEYS, *RESUMABLE_CHANGES, "optim.num_updates")
+#: (run lengths, the evaluation schedule, how the critics are called; not the collector's envs) and the
+#: offline run length
+PLOT_FREE_KEYS = (
+    *BOOKKEEPING_KEYS,
+    *(k for k in RESUMABLE_CHANGES if k not in RUN_CHANGING_RESUMABLE),
+    "optim.num_updates",
+)
 
 
 class AnalysisError(SystemExit):
