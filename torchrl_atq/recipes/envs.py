@@ -49,8 +49,8 @@ def make_env(
         num_envs: ``k > 1``: ``k`` copies stepped as one env of batch size ``[k]``, TorchRL's
             :class:`~torchrl.envs.GymWrapper` over Gymnasium's ``SyncVectorEnv`` (in this process,
             auto-reset in the same step, which TorchRL reads back as a done step and a reset). Each
-            copy truncates by Gymnasium's TimeLimit at ``max_episode_steps``; seeded, copy ``i`` gets
-            ``seed + i``.
+            copy truncates by Gymnasium's TimeLimit at ``max_episode_steps`` (at most the env's own
+            limit, as with one env); seeded, copy ``i`` gets ``seed + i``.
 
     ``RewardSum`` writes ``("next", "episode_reward")`` (the base-level scheduler reads it) and
     ``StepCounter`` ``step_count``.
@@ -72,7 +72,10 @@ def make_env(
             raise ValueError("from_pixels=True needs num_envs=1 (pixels of several envs side by side are not built).")
         import gymnasium as gym
 
-        limit = {} if max_episode_steps is None else {"max_episode_steps": int(max_episode_steps)}
+        # as GymEnv + StepCounter(max_steps): Gymnasium's own limit, shortened to max_episode_steps
+        default = gym.spec(name).max_episode_steps
+        steps = [n for n in (default, max_episode_steps) if n is not None]
+        limit = {"max_episode_steps": int(min(steps))} if steps else {}
         copies = gym.vector.SyncVectorEnv(
             [partial(gym.make, name, **limit)] * num_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP
         )
