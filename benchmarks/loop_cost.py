@@ -372,8 +372,8 @@ def run_plain(args) -> dict:
                 with torch.no_grad():
                     act = actor(torch.as_tensor(obs, dtype=torch.float32))[0].numpy()
             nobs, rew, term, trunc, info = env.step(act)
-            rows = slice(frame - k, frame)
             if k > 1:
+                rows = slice(frame - k, frame)
                 ended = term | trunc
                 last = nobs.copy()
                 if ended.any():

@@ -141,7 +141,7 @@ def cmd_medium_replay(args) -> None:
     if ckpt is not None:
         if args.env is not None and args.env != ckpt.env_id:
             raise SystemExit(f"--env {args.env}: the buffer of {ckpt.path} was collected on {ckpt.env_id}.")
-        workers, envs = _collector_setting(ckpt.run_dir, "num_workers"), _collector_setting(ckpt.run_dir, "num_envs")
+        workers, envs = _collector_layout(ckpt.run_dir)
         if workers > 1 or envs > 1:
             raise SystemExit(
                 f"{ckpt.run_dir} collected with collector.num_workers={workers}, collector.num_envs={envs}: "
@@ -159,14 +159,16 @@ def cmd_medium_replay(args) -> None:
     write_outputs(args, "medium-replay", env_id, rows, rows_to_episodes(rows), extra)
 
 
-def _collector_setting(run_dir: Path, name: str) -> int:
-    """``collector.<name>`` (``num_workers``, ``num_envs``) of a run (its ``config.yaml``; 1 when not recorded)."""
+def _collector_layout(run_dir: Path) -> tuple[int, int]:
+    """``collector.num_workers`` and ``collector.num_envs`` of a run (its ``config.yaml``; 1 when not recorded)."""
     config = run_dir / "config.yaml"
     if not config.is_file():
-        return 1
+        return 1, 1
     from omegaconf import OmegaConf
 
-    return int(OmegaConf.select(OmegaConf.load(config), f"collector.{name}", default=1) or 1)
+    cfg = OmegaConf.load(config)
+    workers, envs = (int(OmegaConf.select(cfg, f"collector.{k}", default=1) or 1) for k in ("num_workers", "num_envs"))
+    return workers, envs
 
 
 def main(argv=None) -> None:

@@ -397,12 +397,13 @@ def check_online_config(cfg) -> None:
             "ends at exactly total_frames)."
         )
     c.integer("collector.init_random_frames", col.init_random_frames, 0)
+    num_envs = col.get("num_envs", 1)
     ok_workers = c.integer("collector.num_workers", col.num_workers, 1)
-    ok_envs = c.integer("collector.num_envs", col.get("num_envs", 1), 1)
-    if ok_fpb and ok_workers and ok_envs and col.frames_per_batch % (col.num_workers * col.get("num_envs", 1)):
+    ok_envs = c.integer("collector.num_envs", num_envs, 1)
+    if ok_fpb and ok_workers and ok_envs and col.frames_per_batch % (col.num_workers * num_envs):
         c.fail(
             f"collector.frames_per_batch={col.frames_per_batch} must be a multiple of collector.num_workers x "
-            f"collector.num_envs = {col.num_workers * col.get('num_envs', 1)} (every env steps as often in a batch)."
+            f"collector.num_envs = {col.num_workers * num_envs} (every env steps as often in a batch)."
         )
     c.integer("collector.max_episode_steps", col.max_episode_steps, 1)
 

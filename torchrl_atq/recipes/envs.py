@@ -26,7 +26,7 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
-__all__ = ["make_env", "env_specs"]
+__all__ = ["check_num_envs", "make_env", "env_specs"]
 
 
 def make_env(
@@ -62,8 +62,7 @@ def make_env(
         (torch.Size([3, 4]), [4, 4, 4])
         >>> env.close()
     """
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-        raise ValueError(f"num_envs must be an int >= 1 (envs stepped side by side), got {num_envs!r}.")
+    check_num_envs(num_envs)
     if num_envs == 1:
         base = GymEnv(name, device=device, from_pixels=from_pixels)
         counter = StepCounter(max_steps=max_episode_steps)
@@ -91,6 +90,12 @@ def make_env(
     if seed is not None:
         env.set_seed(seed)
     return env
+
+
+def check_num_envs(num_envs) -> None:
+    """Refuse a number of envs stepped side by side that is not an int >= 1 (with what was given)."""
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+        raise ValueError(f"num_envs must be an int >= 1 (envs stepped side by side), got {num_envs!r}.")
 
 
 @contextlib.contextmanager

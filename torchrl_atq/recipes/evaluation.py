@@ -34,6 +34,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from .envs import check_num_envs
+
 __all__ = ["GymnasiumEvalEnv", "evaluate"]
 
 
@@ -77,8 +79,7 @@ class GymnasiumEvalEnv:
     ) -> None:
         import gymnasium as gym
 
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be an int >= 1 (envs stepped side by side), got {num_envs!r}.")
+        check_num_envs(num_envs)
         self.envs = [gym.make(name) for _ in range(num_envs)]
         self.env = self.envs[0]
         self.max_episode_steps = max_episode_steps
@@ -171,7 +172,6 @@ def evaluate(env, policy, *, num_episodes: int = 10, max_steps: int = 1000) -> d
     """
     if num_episodes < 1:
         raise ValueError(f"num_episodes must be >= 1, got {num_episodes}.")
-    returns, lengths = [], []
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         if isinstance(env, GymnasiumEvalEnv):
             episodes = env.episodes(policy, num_episodes, max_steps)
@@ -180,9 +180,7 @@ def evaluate(env, policy, *, num_episodes: int = 10, max_steps: int = 1000) -> d
             for _ in range(num_episodes):
                 td = env.rollout(max_steps, policy, auto_reset=True, break_when_any_done=True, auto_cast_to_device=True)
                 episodes.append((float(td["next", "reward"].sum()), int(td.shape[-1])))
-    for ret, length in episodes:
-        returns.append(ret)
-        lengths.append(length)
+    returns, lengths = [ret for ret, _ in episodes], [length for _, length in episodes]
     mean = sum(returns) / len(returns)
     std = math.sqrt(sum((r - mean) ** 2 for r in returns) / len(returns))
     return {"return": mean, "return_std": std, "length": sum(lengths) / len(lengths), "returns": returns}
