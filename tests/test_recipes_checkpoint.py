@@ -152,6 +152,43 @@ def test_graceful_interrupt_keeps_the_first_stop_and_takes_over_one_a_sweep_work
         signal.signal(signal.SIGTERM, previous)
 
 
+def test_a_joblib_launcher_stops_on_the_preemption_signal_the_runs_handle(tmp_path, monkeypatch):
+    """Inside a SLURM allocation submitted with ``--signal=USR1@<delay>`` (``SUBMITIT_PREEMPT_SIGNAL=USR1``)
+    the launcher of a joblib sweep stops on SIGUSR1, as its runs do, and leaves SIGUSR2 alone."""
+    import json
+
+    from omegaconf import OmegaConf
+
+    from torchrl_atq.recipes.sweep_signals import STOP_FILE, ForwardStopToWorkers, forwarded_signals
+
+    monkeypatch.setenv("SUBMITIT_PREEMPT_SIGNAL", "USR1")
+    assert forwarded_signals() == (signal.SIGTERM, signal.SIGUSR1)
+    config = OmegaConf.create(
+        {
+            "hydra": {
+                "launcher": {"_target_": "hydra_plugins.hydra_joblib_launcher.JoblibLauncher"},
+                "sweep": {"dir": str(tmp_path)},
+            }
+        }
+    )
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGUSR1, signal.SIGUSR2, signal.SIGINT)}
+    callback = ForwardStopToWorkers()
+    callback.on_multirun_start(config)
+    try:
+        assert callback.installed
+        assert signal.getsignal(signal.SIGUSR2) is before[signal.SIGUSR2]  # not the runs' signal here
+        os.kill(os.getpid(), signal.SIGUSR1)
+        assert callback.stopped_by == "SIGUSR1"
+        assert json.loads((tmp_path / STOP_FILE).read_text())["signal"] == "SIGUSR1"
+        with pytest.raises(SystemExit) as stopped:
+            callback.on_multirun_end(config)
+        assert stopped.value.code == 75
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
+    assert {sig: signal.getsignal(sig) for sig in before} == before
+
+
 def test_truncate_csv_logs(tmp_path):
     scalars = tmp_path / "scalars"
     scalars.mkdir()

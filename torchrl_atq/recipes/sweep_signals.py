@@ -9,7 +9,8 @@ with status 75) makes joblib end the others at once, before their checkpoints ar
 aborts the launcher's wait, and loky kills the workers. :class:`ForwardStopToWorkers`, a Hydra
 callback the recipes' configs install, changes that:
 
-* in the launcher, SIGTERM, SIGUSR2 and the first Ctrl-C (SIGINT) write a stop file in the sweep dir
+* in the launcher, SIGTERM, the preemption signal (SIGUSR2, or ``SUBMITIT_PREEMPT_SIGNAL``: see
+  :func:`~torchrl_atq.recipes.checkpoint.preempt_signal`) and the first Ctrl-C (SIGINT) write a stop file in the sweep dir
   (:data:`STOP_FILE`) and are passed on to the workers that are running a job (a Ctrl-C as SIGTERM:
   a terminal has already sent SIGINT to the workers too, and a second SIGINT to a run aborts it); a
   second Ctrl-C aborts the launcher at once, as before;
@@ -45,6 +46,7 @@ from pathlib import Path
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from .checkpoint import preempt_signal
 from .run_state import EXIT_INTERRUPTED
 
 __all__ = [
@@ -53,14 +55,25 @@ __all__ = [
     "PENDING_STOP",
     "PendingStop",
     "catches_signal",
+    "forwarded_signals",
     "child_pids",
     "joblib_sweep_dir",
     "sweep_stop_requested",
     "worker_pids",
 ]
 
-#: the signals passed on: a stop (SIGTERM) and SLURM's warning before a time limit (SIGUSR2)
-FORWARDED = (signal.SIGTERM, signal.SIGUSR2)
+
+def forwarded_signals() -> tuple[signal.Signals, ...]:
+    """The signals the launcher passes on: a stop (SIGTERM) and the scheduler's warning before a time
+    limit, the one the runs themselves handle (SIGUSR2 unless ``SUBMITIT_PREEMPT_SIGNAL`` names
+    another, as for a joblib sweep inside a SLURM allocation submitted with ``--signal=USR1@<delay>``).
+
+    Examples:
+        >>> [s.name for s in forwarded_signals()]
+        ['SIGTERM', 'SIGUSR2']
+    """
+    return tuple(dict.fromkeys((signal.SIGTERM, preempt_signal())))
+
 
 #: written in the sweep dir when the launcher is told to stop; the jobs that start after it return at once
 STOP_FILE = ".stop_requested"
@@ -180,7 +193,7 @@ class ForwardStopToWorkers(Callback):
         self._sweep_dir = Path(str(config.hydra.sweep.dir))
         (self._sweep_dir / STOP_FILE).unlink(missing_ok=True)  # launched again: the sweep goes on
         self._started = time.time()
-        for sig in (*FORWARDED, signal.SIGINT):
+        for sig in (*forwarded_signals(), signal.SIGINT):
             self._previous[sig] = signal.signal(sig, self._stop)
         self.installed = True
 
@@ -233,5 +246,5 @@ class ForwardStopToWorkers(Callback):
     def on_job_start(self, config: DictConfig, **kwargs) -> None:
         if joblib_sweep_dir() is None:
             return
-        for sig in (*FORWARDED, signal.SIGINT):
+        for sig in (*forwarded_signals(), signal.SIGINT):
             signal.signal(sig, PENDING_STOP)
