@@ -438,3 +438,55 @@ def test_submitit_jobs_stopped_by_the_scheduler_are_requeued_and_finish(tmp_path
         assert f"Stopped by {name}" in job_logs[job]
         assert "launched again in its run dir" in job_logs[job]  # the requeued task continued the run
     shutil.rmtree(root)
+
+
+@pytest.mark.parametrize(
+    "script, preset, extra, jobs, timeout_min",
+    [
+        (ONLINE, "fig2", [], 36, 720),
+        (OFFLINE, "data_fraction", ["hydra.launcher.timeout_min=1440"], 18, 1440),
+    ],
+    ids=["online fig2", "offline data_fraction"],
+)
+def test_the_cluster_guide_commands_submit_one_slurm_array_with_the_requeue_settings(
+    tmp_path, script, preset, extra, jobs, timeout_min
+):
+    """docs/online.md's SLURM commands, run as written up to the cluster: the ``slurm`` launcher preset
+    composes, submitit writes one job array for the whole grid with SLURM's warning signal before the
+    time limit, and every job pickles its own overrides and the fixed sweep dir. The ``sbatch`` put on
+    PATH keeps the submission file and refuses it, as a machine that is not a cluster would."""
+    from submitit.core.utils import DelayedSubmission
+
+    bin_dir, record, sweep = tmp_path / "bin", tmp_path / "submission.sh", tmp_path / "runs" / preset
+    bin_dir.mkdir()
+    (bin_dir / "sbatch").write_text(
+        f'#!/bin/sh\ncp "$1" {record}\necho "sbatch: error: not a cluster (submission kept)" >&2\nexit 1\n'
+    )
+    (bin_dir / "srun").write_text('#!/bin/sh\necho "srun: not a cluster" >&2\nexit 1\n')  # submitit looks for it
+    for tool in bin_dir.iterdir():
+        tool.chmod(0o755)
+    env = {**_env(), "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}"}
+    cmd = [sys.executable, str(script), "-m", f"experiment={preset}", "hydra/launcher=slurm"]
+    cmd += ["hydra.launcher.partition=gpu", *extra, f"hydra.sweep.dir={sweep}"]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
+    assert out.returncode != 0 and "not a cluster (submission kept)" in out.stderr, out.stderr[-3000:]
+    flags = {
+        line.split()[1].split("=", 1)[0]: line.split()[1].partition("=")[2]
+        for line in record.read_text().splitlines()
+        if line.startswith("#SBATCH ")
+    }
+    assert flags["--array"] == f"0-{jobs - 1}%{jobs}"  # one array, every job at once (array_parallelism 64)
+    assert flags["--signal"] == "USR2@300"  # signal_delay_s: the warning the runs checkpoint on
+    assert flags["--time"] == str(timeout_min)
+    assert flags["--open-mode"] == "append"  # a requeued job's log goes on after the first attempt's
+    assert (flags["--partition"], flags["--gpus-per-node"], flags["--cpus-per-task"]) == ("gpu", "1", "4")
+    assert "-m submitit.core._submit" in record.read_text()
+    submissions = [DelayedSubmission.load(p) for p in (sweep / ".submitit").glob("*.pkl")]
+    assert len(submissions) == jobs
+    overrides = {tuple(sorted(s.args[0])) for s in submissions}
+    assert len(overrides) == jobs and all(f"experiment={preset}" in o for o in overrides)
+    assert sorted(s.args[2] for s in submissions) == list(range(jobs))  # job numbers: one run dir each
+    launcher = submissions[0].function
+    assert callable(launcher.checkpoint)  # what submitit calls on the signal, to requeue the job
+    assert str(launcher.config.hydra.sweep.dir) == str(sweep)
+    assert launcher.params["max_num_timeout"] == 3
