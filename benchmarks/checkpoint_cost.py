@@ -9,10 +9,12 @@ stores), fills the buffer with ``--transitions`` rows (a real rollout of random 
 and times:
 
 * ``save_s``: the recipe's checkpoint (:class:`torchrl_atq.recipes.checkpoint.Checkpointer`, what a
-  stopped run writes before it exits), then ``sync_s``: ``os.sync()`` until the bytes are on the disk;
+  stopped run writes before it exits; it flushes its files to the disk before it returns), then
+  ``sync_s``: an ``os.sync()`` after it (what the save left in the page cache);
 * ``load_s``: loading it into a new buffer and new modules, as a resumed or requeued run does; the
   loaded buffer is then compared with the saved one, row for row (``verified``);
-* the size on disk, RAM bytes per transition and the peak resident memory of the process.
+* the size on disk, RAM bytes per transition and the peak resident memory of the process, after the
+  save (one buffer, what a training run holds) and at the end (two buffers).
 
 One task per subprocess (its own peak memory). Each checkpoint is written under ``--scratch`` and
 removed after it is measured. Prints a table and writes ``--out``/checkpoint_cost.csv.
@@ -56,6 +58,7 @@ COLUMNS = (
     "save_mb_per_s",
     "load_s",
     "verified",
+    "peak_rss_after_save_mb",
     "peak_rss_mb",
 )
 
@@ -112,6 +115,7 @@ def measure_task(task: str, transitions: int, scratch: Path) -> dict:
         t0 = time.perf_counter()
         os.sync()
         sync_s = time.perf_counter() - t0
+        rss_after_save = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         disk = _du(path)
 
         _, _, fresh, loaded = _build(cfg)
@@ -145,6 +149,7 @@ def measure_task(task: str, transitions: int, scratch: Path) -> dict:
         "save_mb_per_s": round(disk / 2**20 / (save_s + sync_s), 1),
         "load_s": round(load_s, 2),
         "verified": verified,
+        "peak_rss_after_save_mb": round(rss_after_save / 1024, 1),
         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
     }
 
@@ -195,7 +200,7 @@ def main(argv=None) -> None:
             f"{r['ram_bytes_per_transition']:>5} B/row  RAM {r['buffer_ram_mb']:>8.1f} MB  disk "
             f"{r['checkpoint_disk_mb']:>8.1f} MB  save {r['save_s']:>6.2f} s + sync {r['sync_s']:>6.2f} s "
             f"({r['save_mb_per_s']:>6.1f} MB/s)  load {r['load_s']:>6.2f} s  verified {r['verified']}  "
-            f"peak RSS {r['peak_rss_mb']:>8.1f} MB",
+            f"peak RSS {r['peak_rss_after_save_mb']:>8.1f} MB after the save, {r['peak_rss_mb']:>8.1f} MB",
             flush=True,
         )
     if args.out and rows:

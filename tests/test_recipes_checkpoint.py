@@ -63,6 +63,47 @@ def test_roundtrip_of_modules_optimizers_scheduler_and_buffer(tmp_path):
     assert torch.equal(rb2[:]["obs"], rb[:]["obs"])  # the writer's cursor was restored
 
 
+def test_a_checkpoint_is_on_the_disk_before_its_rename_publishes_it(tmp_path, monkeypatch):
+    """Every file and directory of a checkpoint is flushed (fsync) before the rename that gives it its
+    final name, and the checkpoints root after the renames: a machine crash cannot leave a named
+    checkpoint whose bytes never reached the disk."""
+    events = []
+    real_fsync, real_replace = os.fsync, os.replace
+
+    def fsync(fd):
+        events.append(("fsync", os.readlink(f"/proc/self/fd/{fd}")))
+        real_fsync(fd)
+
+    def replace(src, dst):
+        events.append(("replace", str(src), str(dst)))
+        real_replace(src, dst)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    monkeypatch.setattr(os, "replace", replace)
+    path = Checkpointer(tmp_path).save(3, {"net": torch.nn.Linear(2, 2)}, buffers={"rb": _buffer(7)})
+    monkeypatch.undo()
+    publish = next(i for i, e in enumerate(events) if e[0] == "replace" and e[2] == str(path))
+    tmp = events[publish][1]
+    flushed = {e[1] for e in events[:publish] if e[0] == "fsync"}
+    written = {str(tmp)} | {os.path.join(tmp, str(p.relative_to(path))) for p in path.rglob("*")}
+    assert len(written) > 5 and written <= flushed  # state.pt, manifest, the buffer's files and dirs
+    latest = next(i for i, e in enumerate(events) if e[0] == "replace" and e[2].endswith("latest"))
+    assert ("fsync", events[latest][1]) in events[publish:latest]
+    assert ("fsync", str(tmp_path)) in events[latest:]
+
+
+def test_a_truncated_replay_buffer_file_is_refused_with_its_name(tmp_path):
+    ckpt = Checkpointer(tmp_path)
+    path = ckpt.save(3, {"net": torch.nn.Linear(2, 2)}, buffers={"rb": _buffer(40)})
+    files = sorted((p for p in (path / "rb").rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+    victim = files[-1]  # the storage's data file
+    victim.write_bytes(victim.read_bytes()[: victim.stat().st_size // 2])
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(50), batch_size=4)
+    with pytest.raises(CheckpointError, match="replay buffer 'rb' is corrupt") as err:
+        ckpt.load(path, {"net": torch.nn.Linear(2, 2)}, buffers={"rb": rb})
+    assert str(victim.relative_to(path / "rb")) in str(err.value) and "older checkpoint" in str(err.value)
+
+
 def test_rng_state_roundtrip():
     state = get_rng_state()
     a = (random.random(), float(np.random.rand()), float(torch.rand(1)))

@@ -7,12 +7,16 @@ A checkpoint is a directory ``<root>/step_<N>/`` holding
   ``"counters"``; loaded with ``torch.load(weights_only=True)`` (no pickled code is executed);
 * one sub-directory per replay buffer (``ReplayBuffer.dumps``: storage, writer cursor, sampler);
 * ``manifest.json``: format version, the step, the compatibility metadata of the run, the size
-  and SHA-256 of ``state.pt`` and each buffer's length. It is written last.
+  and SHA-256 of ``state.pt``, each buffer's length and the size of each of its files. It is
+  written last.
 
-The directory is written under a temporary name and renamed when complete, then ``<root>/latest``
-is updated, so a run killed while saving leaves the previous checkpoint intact. Loading checks
-the manifest, the checksum and the metadata against the current run and raises
-:class:`CheckpointError` saying what is wrong.
+The directory is written under a temporary name, every file and directory in it is flushed to the
+disk (``fsync``), and it is renamed when complete; then ``<root>/latest`` is updated the same way.
+So a run killed while saving leaves the previous checkpoint intact, and so does a machine that
+crashes or loses power: a checkpoint that has its final name has all its bytes on the disk (a
+rename without the flush can reach the disk before the data it names). Loading checks the
+manifest, the checksum, the buffers' file sizes and the metadata against the current run and
+raises :class:`CheckpointError` saying what is wrong.
 
 Examples:
     >>> import tempfile, torch
@@ -118,6 +122,34 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def _fsync(path: Path) -> None:
+    """Flush ``path`` (a file or a directory) to the disk. A file system that cannot flush a
+    directory (``EINVAL``; some network file systems) is left as it is: the files are flushed."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    except OSError:
+        if path.is_file():
+            raise
+    finally:
+        os.close(fd)
+
+
+def _fsync_tree(root: Path) -> None:
+    """Flush every file under ``root``, then every directory, ``root`` last."""
+    paths = sorted(root.rglob("*"))
+    for p in paths:
+        if p.is_file():
+            _fsync(p)
+    for d in [p for p in paths if p.is_dir()][::-1] + [root]:
+        _fsync(d)
+
+
+def _file_sizes(root: Path) -> dict[str, int]:
+    """``{path relative to root: size in bytes}`` of every file under ``root``."""
+    return {str(p.relative_to(root)): p.stat().st_size for p in sorted(root.rglob("*")) if p.is_file()}
+
+
 def find_checkpoint(path: str | os.PathLike) -> Path:
     """The checkpoint directory that ``path`` designates.
 
@@ -207,10 +239,11 @@ class Checkpointer:
         state["rng"] = get_rng_state()
         state["counters"] = dict(counters or {})
         torch.save(state, tmp / "state.pt")
-        buffer_lens = {}
+        buffer_lens, buffer_files = {}, {}
         for key, rb in (buffers or {}).items():
             rb.dumps(tmp / key)
             buffer_lens[key] = len(rb)
+            buffer_files[key] = _file_sizes(tmp / key)
         manifest = {
             "format": FORMAT,
             "version": VERSION,
@@ -219,17 +252,21 @@ class Checkpointer:
             "metadata": self.metadata,
             "objects": sorted(objects),
             "buffers": buffer_lens,
+            "buffer_files": buffer_files,
             "counters": _json_safe(counters or {}),
             "state_bytes": (tmp / "state.pt").stat().st_size,
             "state_sha256": _sha256(tmp / "state.pt"),
         }
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
+        _fsync_tree(tmp)  # every byte on the disk before the rename publishes the checkpoint
         if final.exists():
             shutil.rmtree(final)
         os.replace(tmp, final)
         latest_tmp = self.root / f".latest-{os.getpid()}"
         latest_tmp.write_text(name)
+        _fsync(latest_tmp)
         os.replace(latest_tmp, self.root / "latest")
+        _fsync(self.root)  # both renames
         self._prune()
         return final
 
@@ -295,6 +332,17 @@ class Checkpointer:
         for key, rb in (buffers or {}).items():
             if key not in saved_buffers or not (ckpt / key).is_dir():
                 raise CheckpointError(f"Checkpoint {str(ckpt)!r} has no replay buffer {key!r}.")
+            expected = manifest.get("buffer_files", {}).get(key)  # None: written before sizes were recorded
+            if expected is not None and _file_sizes(ckpt / key) != expected:
+                found = _file_sizes(ckpt / key)
+                wrong = sorted(f for f in expected.keys() | found.keys() if expected.get(f) != found.get(f))
+                detail = ", ".join(
+                    f"{f}: {found.get(f, 'missing')} bytes, manifest {expected.get(f, 'none')}" for f in wrong[:3]
+                )
+                raise CheckpointError(
+                    f"Checkpoint {str(ckpt)!r}: replay buffer {key!r} is corrupt ({detail}). Resume from an older "
+                    "checkpoint (see the directory's step_* folders)."
+                )
             try:
                 rb.loads(ckpt / key)
             except Exception as err:

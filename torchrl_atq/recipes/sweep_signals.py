@@ -10,10 +10,10 @@ aborts the launcher's wait, and loky kills the workers. :class:`ForwardStopToWor
 callback the recipes' configs install, changes that:
 
 * in the launcher, SIGTERM, the preemption signal (SIGUSR2, or ``SUBMITIT_PREEMPT_SIGNAL``: see
-  :func:`~torchrl_atq.recipes.checkpoint.preempt_signal`) and the first Ctrl-C (SIGINT) write a stop file in the sweep dir
-  (:data:`STOP_FILE`) and are passed on to the workers that are running a job (a Ctrl-C as SIGTERM:
-  a terminal has already sent SIGINT to the workers too, and a second SIGINT to a run aborts it); a
-  second Ctrl-C aborts the launcher at once, as before;
+  :func:`~torchrl_atq.recipes.checkpoint.preempt_signal`) and the first Ctrl-C (SIGINT) write a stop
+  file in the sweep dir (:data:`STOP_FILE`) and are passed on to the workers that are running a job
+  (a Ctrl-C as SIGTERM: a terminal has already sent SIGINT to the workers too, and a second SIGINT to
+  a run aborts it); a second Ctrl-C aborts the launcher at once, as before;
 * in a worker, a stop signal that arrives while no run is training is kept, not fatal: the next run
   in that process stops at its first update boundary (:class:`~torchrl_atq.recipes.checkpoint.GracefulInterrupt`
   takes it over), and an idle worker is not killed (which loky would report as a broken pool);
