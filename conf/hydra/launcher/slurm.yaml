@@ -5,7 +5,7 @@
 # (hydra/launcher=submitit_slurm is the plugin's own config: no requeue, 60 min.) One GPU and a few CPU
 # cores per job; the paper's runs took about 5 h on an RTX 3090 each.
 # signal_delay_s: SLURM sends SIGUSR2 this long before the time limit; the run checkpoints at its next
-# update (a 1M-transition replay buffer is a few hundred MB to write) and submitit requeues the job.
+# update (a 1M-transition replay buffer is 0.1-2.7 GB to write: benchmarks/checkpoint_cost.py) and submitit requeues the job.
 # max_num_timeout: how many times a job hitting its time limit is requeued (preemptions do not count).
 defaults:
   - submitit_slurm
