@@ -384,3 +384,22 @@ def test_a_checkpoint_at_the_end_that_owes_its_final_evaluation_is_continued_not
     assert [row["updates"] for row in second.state.evaluations] == [5, 10]
 
     assert launch().already_finished
+
+
+@pytest.mark.slow
+def test_checkpoint_cost_benchmark_round_trips_the_recipes_buffer(tmp_path):
+    """``benchmarks/checkpoint_cost.py`` on a small buffer: the recipe's checkpoint of a filled buffer
+    loads back equal, and the sizes it reports are the buffer's."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "checkpoint_cost.py"
+    spec = importlib.util.spec_from_file_location("checkpoint_cost", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    row = bench.measure_task("hopper", 2500, tmp_path)
+    assert row["verified"] is True and row["transitions"] == 2500
+    # observation and next observation (11 floats each), action (3), reward: float32; 3 done flags: bool
+    assert row["ram_bytes_per_transition"] == (11 + 11 + 3 + 1) * 4 + 3
+    assert row["checkpoint_disk_mb"] >= row["buffer_ram_mb"] > 0
+    assert list(tmp_path.iterdir()) == []  # the checkpoint was removed after it was measured
