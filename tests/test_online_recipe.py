@@ -400,8 +400,13 @@ def test_corrupt_and_missing_checkpoints(script, tmp_path):
     with pytest.raises(CheckpointError, match="is corrupt"):
         run_inprocess(script, tmp_path / "x", more + [f"resume={ckpt}"])
     (ckpt / "state.pt").write_bytes(data)
-    # a damaged replay buffer
-    (ckpt / "replay_buffer" / "buffer_metadata.json").write_text("{not json")
+    # a damaged replay buffer: a file cut short, then one of the right size that does not parse
+    meta = ckpt / "replay_buffer" / "buffer_metadata.json"
+    good = meta.read_bytes()
+    meta.write_bytes(good[:-5])
+    with pytest.raises(CheckpointError, match=r"replay buffer 'replay_buffer' is corrupt \(buffer_metadata.json"):
+        run_inprocess(script, tmp_path / "x", more + [f"resume={ckpt}"])
+    meta.write_bytes(b"{not json".ljust(len(good)))
     with pytest.raises(CheckpointError, match="replay buffer 'replay_buffer' cannot be loaded"):
         run_inprocess(script, tmp_path / "x", more + [f"resume={ckpt}"])
     # no manifest / not a checkpoint
