@@ -30,8 +30,12 @@ Examples:
     >>> import os, signal
     >>> worker_pids(os.getpid())  # this process has no loky workers
     []
-    >>> catches_signal(os.getpid(), signal.SIGINT)  # Python's own KeyboardInterrupt handler
+    >>> previous = signal.signal(signal.SIGUSR1, lambda signum, frame: None)
+    >>> catches_signal(os.getpid(), signal.SIGUSR1)
     True
+    >>> _ = signal.signal(signal.SIGUSR1, previous)
+    >>> catches_signal(os.getpid(), signal.SIGUSR1)
+    False
     >>> sweep_stop_requested()  # not a job of a joblib sweep
 """
 
