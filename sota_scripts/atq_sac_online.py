@@ -11,7 +11,8 @@ models -> loss -> collector -> replay buffer -> (collect, feed the base-level sc
 evaluate, log, checkpoint). Plumbing lives in torchrl_atq/recipes/.
 
 A SIGTERM or a first Ctrl-C stops the run at the next gradient-update boundary and checkpoints it
-(exit status 75; the updates still owed for the current batch are carried over); a second Ctrl-C
+(exit status 75; the updates still owed for the current batch are carried over, and a resumed run
+does them, then the evaluation that batch was due, before it collects again); a second Ctrl-C
 aborts at once. ``resume=<run dir>`` continues to exactly ``collector.total_frames`` with the same
 replay buffer, optimizer, scheduler, sampler stream, counters and RNG states. The episode that
 was running when the run stopped is cut (the env is reset on resume).
@@ -118,10 +119,24 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         state.updates += n_updates
         interval.updates += n_updates
 
+    def finish_stopped_batch() -> None:
+        # a run resumed from a stop: the updates its last batch still owed, then the evaluation that
+        # batch was due (a stop comes before it), as an uninterrupted run does them before collecting on
+        owed = int(state.update_credit)
+        state.update_credit -= owed
+        run_updates(owed)
+        if owed and collector is not None:
+            collector.update_policy_weights_()
+        if not stop.requested and state.due(state.last_eval, cfg.eval.interval_frames):
+            run_eval()
+
     # ------------------------------------------------------------------ training loop
     interrupted = None
     with GracefulInterrupt() as stop:
-        for batch in collector if collector is not None else ():
+        if 0 < state.frames < cfg.collector.total_frames:  # the last batch's owed work: the wrap-up below
+            finish_stopped_batch()
+            interrupted = stop.signal_name if stop.requested else None
+        for batch in collector if collector is not None and interrupted is None else ():
             # --- store the batch, feed the base-level scheduler with its finished episodes (eq. 11)
             n_frames = batch.numel()
             state.frames += n_frames

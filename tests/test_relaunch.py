@@ -153,42 +153,60 @@ def test_a_second_launch_into_a_live_run_is_refused(tmp_path):
     assert plan_launch(run_dir).kind == "continue"  # the lock went with the process
 
 
-def test_online_stop_in_the_last_batch_continues_to_the_final_evaluation(tmp_path):
-    """A stop during the last batch leaves a checkpoint at total_frames with updates owed and no final
-    evaluation: it is not a finished run. Launched again, it does the owed updates and the final
-    evaluation (once), and only then counts as finished."""
-    from torchrl_atq.analysis.study import resume_commands
-    from torchrl_atq.recipes.run_state import checkpoint_is_final
-
-    run_dir = tmp_path / "sweep" / "run"
-    # 100-frame batches, 10 updates per frame: the last batch's 1000 updates give the signal a wide window
-    cmd = [ONLINE, *TINY, "collector.frames_per_batch=100", "optim.utd_ratio=10", "collector.total_frames=300"]
-    cmd.append(f"hydra.run.dir={run_dir}")
-    log = tmp_path / "first.txt"
-    with open(log, "w") as f:
-        proc = subprocess.Popen([sys.executable, *map(str, cmd)], stdout=f, stderr=subprocess.STDOUT, env=_env())
+def _stop_when(proc, ready, log, settle=0.0, timeout=240):
+    """Send SIGTERM to ``proc`` ``settle`` seconds after ``ready()`` holds; it must exit with status 75."""
     try:
-        t0 = time.time()  # the checkpoint at 200 is the last before the final batch
-        while not list((run_dir / "checkpoints").glob("step_*200")) and proc.poll() is None and time.time() - t0 < 240:
+        t0 = time.time()
+        while not ready() and proc.poll() is None and time.time() - t0 < timeout:
             time.sleep(0.05)
+        time.sleep(settle)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=120) == EXIT_INTERRUPTED, log.read_text()[-3000:]
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_online_stops_mid_run_and_in_the_last_batch_keep_every_evaluation_on_its_frame(tmp_path):
+    """A stop during a batch's updates leaves a checkpoint at that batch with updates owed and the
+    evaluation it was due not done. Launched again, the run does the owed updates, then that evaluation,
+    then collects on: the evaluations fall on the same frames as an uninterrupted run's. A stop during
+    the last batch leaves a checkpoint at total_frames that is not a finished run: launched again, it
+    does the owed updates and the final evaluation (once), and only then counts as finished."""
+    from torchrl_atq.analysis.study import resume_commands
+    from torchrl_atq.recipes.run_state import checkpoint_is_final
+
+    run_dir = tmp_path / "sweep" / "run"
+    # 100-frame batches, 10 updates per frame: each batch's 1000 updates give the signal a wide window
+    cmd = [ONLINE, *TINY, "collector.frames_per_batch=100", "optim.utd_ratio=10", "collector.total_frames=400"]
+    cmd.append(f"hydra.run.dir={run_dir}")
+    log = tmp_path / "first.txt"
+    with open(log, "w") as f:
+        proc = subprocess.Popen([sys.executable, *map(str, cmd)], stdout=f, stderr=subprocess.STDOUT, env=_env())
+    _stop_when(proc, lambda: bool(list((run_dir / "checkpoints").glob("step_*200"))), log)  # in batch 300
     manifest = read_manifest(run_dir)
-    assert manifest["step"] == 300 and not checkpoint_is_final(manifest, 300)
+    assert manifest["step"] == 300 and manifest["counters"]["update_credit"] > 0, manifest["counters"]
+    assert _evals(run_dir) == [100, 200]  # the stop came before the evaluation at 300
+
+    log = tmp_path / "second.txt"
+    with open(log, "w") as f:
+        proc = subprocess.Popen([sys.executable, *map(str, cmd)], stdout=f, stderr=subprocess.STDOUT, env=_env())
+    # 0.3 s after the evaluation at 300: collecting the last batch (~0.1 s) or in its 1000 updates (~1-2 s)
+    _stop_when(proc, lambda: _evals(run_dir)[-1] == 300, log, settle=0.3)
+    assert "launched again in its run dir" in log.read_text()
+    manifest = read_manifest(run_dir)
+    assert manifest["step"] == 400 and not checkpoint_is_final(manifest, 400)  # stopped in the last batch
     assert not json.loads((run_dir / "summary.json").read_text())["finished"]
-    assert _evals(run_dir) == [100, 200]
+    assert _evals(run_dir) == [100, 200, 300]
     assert len(resume_commands(tmp_path / "sweep")) == 1  # study.py resume continues it too
+
     again = _launch(cmd, tmp_path)
     assert again.returncode == 0, again.stderr[-3000:]
-    assert "launched again in its run dir" in again.stdout
     summary = json.loads((run_dir / "summary.json").read_text())
-    assert summary["finished"] and summary["frames"] == 300
-    assert summary["updates"] == (300 - 100 + 100) * 10  # every owed update done, none twice
-    assert _evals(run_dir) == [100, 200, 300]
-    assert checkpoint_is_final(read_manifest(run_dir), 300) and resume_commands(tmp_path / "sweep") == []
+    assert summary["finished"] and summary["frames"] == 400
+    assert summary["updates"] == (400 - 100 + 100) * 10  # every owed update done, none twice
+    assert _evals(run_dir) == [100, 200, 300, 400]
+    assert checkpoint_is_final(read_manifest(run_dir), 400) and resume_commands(tmp_path / "sweep") == []
     third = _launch(cmd, tmp_path)
     assert third.returncode == 0 and "Already finished" in third.stdout, third.stderr[-3000:]
 
