@@ -200,10 +200,11 @@ def test_a_joblib_launcher_stops_on_the_preemption_signal_the_runs_handle(tmp_pa
 
     from omegaconf import OmegaConf
 
-    from torchrl_atq.recipes.sweep_signals import STOP_FILE, ForwardStopToWorkers, forwarded_signals
+    from torchrl_atq.recipes.checkpoint import stop_signals
+    from torchrl_atq.recipes.sweep_signals import STOP_FILE, ForwardStopToWorkers
 
     monkeypatch.setenv("SUBMITIT_PREEMPT_SIGNAL", "USR1")
-    assert forwarded_signals() == (signal.SIGTERM, signal.SIGUSR1)
+    assert stop_signals() == (signal.SIGTERM, signal.SIGUSR1)
     config = OmegaConf.create(
         {
             "hydra": {

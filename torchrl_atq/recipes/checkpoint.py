@@ -56,6 +56,7 @@ __all__ = [
     "CheckpointError",
     "hand_over_to_requeue",
     "preempt_signal",
+    "stop_signals",
     "Checkpointer",
     "find_checkpoint",
     "get_rng_state",
@@ -333,8 +334,8 @@ class Checkpointer:
             if key not in saved_buffers or not (ckpt / key).is_dir():
                 raise CheckpointError(f"Checkpoint {str(ckpt)!r} has no replay buffer {key!r}.")
             expected = manifest.get("buffer_files", {}).get(key)  # None: written before sizes were recorded
-            if expected is not None and _file_sizes(ckpt / key) != expected:
-                found = _file_sizes(ckpt / key)
+            found = _file_sizes(ckpt / key)
+            if expected is not None and found != expected:
                 wrong = sorted(f for f in expected.keys() | found.keys() if expected.get(f) != found.get(f))
                 detail = ", ".join(
                     f"{f}: {found.get(f, 'missing')} bytes, manifest {expected.get(f, 'none')}" for f in wrong[:3]
@@ -381,10 +382,21 @@ def preempt_signal() -> signal.Signals:
     return sig
 
 
+def stop_signals() -> tuple[signal.Signals, ...]:
+    """The scheduler's stop signals: SIGTERM (a preemption) and :func:`preempt_signal` (a time limit,
+    or a preemption where SLURM sends it). A run stops on them (and on a first Ctrl-C), a job inside
+    submitit is requeued after them, and a joblib sweep's launcher passes them on to its workers.
+
+    Examples:
+        >>> [s.name for s in stop_signals()]
+        ['SIGTERM', 'SIGUSR2']
+    """
+    return tuple(dict.fromkeys((signal.SIGTERM, preempt_signal())))
+
+
 def requeue_signals() -> tuple[str, ...]:
-    """The names of the signals after which a job inside submitit is requeued: SIGTERM (a preemption)
-    and :func:`preempt_signal` (a time limit, or a preemption where SLURM sends it)."""
-    return ("SIGTERM", preempt_signal().name)
+    """The names of :func:`stop_signals`: after them a job inside submitit is requeued."""
+    return tuple(sig.name for sig in stop_signals())
 
 
 def hand_over_to_requeue(signal_name: str | None) -> None:
@@ -441,7 +453,7 @@ class GracefulInterrupt:
         import threading
 
         if threading.current_thread() is threading.main_thread():
-            for sig in {signal.SIGTERM, signal.SIGINT, preempt_signal()}:
+            for sig in dict.fromkeys((*stop_signals(), signal.SIGINT)):
                 self._previous[sig] = signal.signal(sig, self._handler)
             for previous in self._previous.values():
                 kept = getattr(previous, "signal_name", None)  # a sweep worker's PendingStop

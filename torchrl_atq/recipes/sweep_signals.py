@@ -50,7 +50,7 @@ from pathlib import Path
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from .checkpoint import preempt_signal
+from .checkpoint import stop_signals
 from .run_state import EXIT_INTERRUPTED
 
 __all__ = [
@@ -59,24 +59,11 @@ __all__ = [
     "PENDING_STOP",
     "PendingStop",
     "catches_signal",
-    "forwarded_signals",
     "child_pids",
     "joblib_sweep_dir",
     "sweep_stop_requested",
     "worker_pids",
 ]
-
-
-def forwarded_signals() -> tuple[signal.Signals, ...]:
-    """The signals the launcher passes on: a stop (SIGTERM) and the scheduler's warning before a time
-    limit, the one the runs themselves handle (SIGUSR2 unless ``SUBMITIT_PREEMPT_SIGNAL`` names
-    another, as for a joblib sweep inside a SLURM allocation submitted with ``--signal=USR1@<delay>``).
-
-    Examples:
-        >>> [s.name for s in forwarded_signals()]
-        ['SIGTERM', 'SIGUSR2']
-    """
-    return tuple(dict.fromkeys((signal.SIGTERM, preempt_signal())))
 
 
 #: written in the sweep dir when the launcher is told to stop; the jobs that start after it return at once
@@ -197,7 +184,7 @@ class ForwardStopToWorkers(Callback):
         self._sweep_dir = Path(str(config.hydra.sweep.dir))
         (self._sweep_dir / STOP_FILE).unlink(missing_ok=True)  # launched again: the sweep goes on
         self._started = time.time()
-        for sig in (*forwarded_signals(), signal.SIGINT):
+        for sig in (*stop_signals(), signal.SIGINT):
             self._previous[sig] = signal.signal(sig, self._stop)
         self.installed = True
 
@@ -250,5 +237,5 @@ class ForwardStopToWorkers(Callback):
     def on_job_start(self, config: DictConfig, **kwargs) -> None:
         if joblib_sweep_dir() is None:
             return
-        for sig in (*forwarded_signals(), signal.SIGINT):
+        for sig in (*stop_signals(), signal.SIGINT):
             signal.signal(sig, PENDING_STOP)
