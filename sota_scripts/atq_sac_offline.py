@@ -27,7 +27,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from torchrl_atq.recipes.algorithms import ALGORITHMS
-from torchrl_atq.recipes.baselines import algo_label
+from torchrl_atq.recipes.baselines import algo_label, algo_settings
 from torchrl_atq.recipes.checkpoint import GracefulInterrupt
 from torchrl_atq.recipes.envs import env_specs, make_env
 from torchrl_atq.recipes.evaluation import GymnasiumEvalEnv, eval_video_path, evaluate
@@ -81,18 +81,35 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         cfg.dataset, seed=cfg.seed, obs_dim=specs["obs_dim"], action_dim=specs["action_dim"], env_id=cfg.env.name
     )
     ref_min, ref_max, ref_origin = reference_scores_from_config(cfg.dataset, dataset)  # normalized scores
-    replay_buffer = make_replay_buffer(dataset, cfg.optim.batch_size, device=device)
+    algorithm, settings = ALGORITHMS[str(cfg.algo.name)], algo_settings(cfg)
+    if algorithm.make_batches is None:  # transitions, uniformly
+        batches = make_replay_buffer(dataset, cfg.optim.batch_size, device=device)
+    else:  # the algorithm's own batches (DT: trajectory segments), seeded and checkpointed; may refuse the data
+        batches = algorithm.make_batches(
+            settings,
+            dataset,
+            batch_size=int(cfg.optim.batch_size),
+            device=device,
+            seed=int(cfg.seed),
+            max_episode_steps=eval_env.env.spec.max_episode_steps,
+        )
     actor, qvalue = make_models(cfg, specs, device)
     loss = make_loss_module(cfg, actor, qvalue, device, specs=specs)  # ATQSACLoss, or CQL/IQL/BC (algo=)
     scheduler = make_scheduler(cfg, loss)
     if scheduler is not None and cfg.scheduler.feed == "dataset":
         scheduler.observe(float(dataset.episode_returns().mean()))
-    update = make_update(cfg, loss)  # loss, backward, clipping, Adam, soft target update
+    if algorithm.make_update is None:
+        update = make_update(cfg, loss)  # loss, backward, clipping, Adam, soft target update
+    else:  # the algorithm's own optimization (DT: its lr, weight decay, warm-up and clipping)
+        update = algorithm.make_update(settings, loss)
+    # what the evaluations run: the actor, or the algorithm's policy (DT: conditioned on a target return)
+    policy = actor if algorithm.make_eval_policy is None else algorithm.make_eval_policy(settings, loss, dataset)
 
     # ------------------------------------------------------------------ resume, logger
     total = int(cfg.optim.num_updates)
+    own_batches = batches if algorithm.make_batches is not None else None  # the replay buffer holds no state
     run.restore(
-        {"loss": loss, "update": update, "scheduler": scheduler},
+        {"loss": loss, "update": update, "scheduler": scheduler, "batches": own_batches},
         metadata=offline_resume_metadata(cfg, specs, dataset),  # the settings and data a resume must share
         total=total,
         total_key="optim.num_updates",
@@ -114,7 +131,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         eval_env.set_seed(cfg.seed + 10_000 + state.updates)
         with eta.excluded("evaluation"):
             video = eval_video_path(cfg, run.run_dir, state.updates)  # eval.video: the first episode as an mp4
-            out = evaluate(eval_env, actor, num_episodes=num_episodes, max_steps=cfg.eval.max_steps, video=video)
+            out = evaluate(eval_env, policy, num_episodes=num_episodes, max_steps=cfg.eval.max_steps, video=video)
         if scheduler is not None and cfg.scheduler.feed == "eval":
             scheduler.observe(out["return"])
         row = {
@@ -143,7 +160,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     # a full disk or a diverged update: the pieces closed, the records back to the last checkpoint, then exit
     with run.stop_on_faults(bar.close, eval_env.close), GracefulInterrupt() as stop:
         while state.updates < total:
-            out = update(replay_buffer.sample())
+            out = update(batches.sample())
             run.finite(out)  # a non-finite loss term or gradient norm stops the run (on a GPU: read every K updates)
             averages.add_td(out, OFFLINE_LOGGED_KEYS, prefix="train/")
             state.updates += 1

@@ -96,6 +96,12 @@ class GymnasiumEvalEnv:
             env's own (480 x 480 for MuJoCo). The first copy is made with ``render_mode="rgb_array"``
             where the env offers it; it renders only for a video.
 
+    A policy with a ``start_episode(index)`` method is episodic (it keeps a state per episode, e.g. a
+    Decision Transformer's context): the env calls ``start_episode(i)`` after each reset of copy ``i``,
+    passes the copies' indices as ``"env_index"`` in each call's TensorDict (a scalar in
+    :meth:`episode`, ``[rows]`` in :meth:`episodes`) and, where the policy has ``observe_reward``, calls
+    ``observe_reward(i, reward)`` after each of copy ``i``'s steps. Other policies are called as before.
+
     Examples:
         >>> env = GymnasiumEvalEnv("HalfCheetah-v5", seed=3, max_episode_steps=10)
         >>> env.env.spec.id, env.max_episode_steps
@@ -177,14 +183,21 @@ class GymnasiumEvalEnv:
         after each step)."""
         limit = self._limit(max_steps)
         obs, _ = self.env.reset()
+        start, observe = _episodic(policy)
+        if start is not None:
+            start(0)
         if frames is not None:
             frames.append(self.render())
         rewards = []
         for _ in range(limit):
             td = TensorDict({self.observation_key: torch.as_tensor(obs, dtype=torch.float32, device=self.device)})
+            if start is not None:
+                td.set("env_index", torch.tensor(0))
             action = policy(td).get(self.action_key)
             obs, reward, terminated, truncated, _ = self.env.step(action.cpu().numpy())
             rewards.append(reward)
+            if observe is not None:
+                observe(0, reward)
             if frames is not None:
                 frames.append(self.render())
             if terminated or truncated:
@@ -203,21 +216,28 @@ class GymnasiumEvalEnv:
         owed = [len(range(i, num_episodes, self.num_envs)) for i in range(self.num_envs)]  # episodes per copy
         order = [[] for _ in self.envs]  # each copy's finished episodes
         obs, rewards, active = {}, {}, []
+        start, observe = _episodic(policy)
         for i, env in enumerate(self.envs):
             if owed[i]:
                 obs[i], rewards[i] = env.reset()[0], []
                 active.append(i)
+                if start is not None:
+                    start(i)
         recording = frames is not None  # copy 0's first episode: episode 0
         if recording:
             frames.append(self.render())
         while active:
             batch = torch.as_tensor(np.stack([obs[i] for i in active]), dtype=torch.float32, device=self.device)
             td = TensorDict({self.observation_key: batch}, batch_size=[len(active)])
+            if start is not None:
+                td.set("env_index", torch.tensor(active))
             actions = policy(td).get(self.action_key).cpu().numpy()
             still = []
             for row, i in enumerate(active):
                 obs[i], reward, terminated, truncated, _ = self.envs[i].step(actions[row])
                 rewards[i].append(reward)
+                if observe is not None:
+                    observe(i, reward)
                 if recording and i == 0:
                     frames.append(self.render())
                 if terminated or truncated or len(rewards[i]) >= limit:
@@ -226,6 +246,8 @@ class GymnasiumEvalEnv:
                     owed[i] -= 1
                     if owed[i]:
                         obs[i], rewards[i] = self.envs[i].reset()[0], []
+                        if start is not None:
+                            start(i)
                     else:
                         continue
                 still.append(i)
@@ -235,6 +257,16 @@ class GymnasiumEvalEnv:
     def close(self) -> None:
         for env in self.envs:
             env.close()
+
+
+def _episodic(policy) -> tuple:
+    """``(start_episode, observe_reward)`` of an episodic policy (``observe_reward`` may be ``None``),
+    ``(None, None)`` for any other."""
+    start = getattr(policy, "start_episode", None)
+    if not callable(start):
+        return None, None
+    observe = getattr(policy, "observe_reward", None)
+    return start, observe if callable(observe) else None
 
 
 def _float32_return(rewards) -> float:
@@ -354,6 +386,11 @@ def evaluate(
             raise VideoError(f"A video is recorded in a GymnasiumEvalEnv, got {type(env).__name__}.")
         check_video_support()  # before the episodes: a missing encoder is reported at once
         frames = []
+    if not isinstance(env, GymnasiumEvalEnv) and _episodic(policy)[0] is not None:
+        raise TypeError(
+            f"{type(policy).__name__} keeps a state per episode (start_episode), which a GymnasiumEvalEnv "
+            f"drives; it cannot run in a {type(env).__name__} rollout."
+        )
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         if isinstance(env, GymnasiumEvalEnv):
             episodes = env.episodes(policy, num_episodes, max_steps, frames)

@@ -9,7 +9,7 @@ loader read the registry.
 Examples:
     >>> from torchrl_atq.recipes.algorithms import ALGORITHMS, get_algorithm
     >>> list(ALGORITHMS)
-    ['atq', 'sac_n', 'cql', 'iql', 'bc', 'edac', 'awac', 'td3_bc']
+    ['atq', 'sac_n', 'cql', 'iql', 'bc', 'edac', 'awac', 'td3_bc', 'dt']
     >>> get_algorithm("edac").accepts_estimator, get_algorithm("awac").accepts_estimator
     (True, False)
     >>> get_algorithm("cql").label("atq"), get_algorithm("sac_n").label("sac")
@@ -27,6 +27,7 @@ from torchrl_atq.recipes.algorithms import bc  # noqa: F401,E402
 from torchrl_atq.recipes.algorithms import edac  # noqa: F401,E402
 from torchrl_atq.recipes.algorithms import awac  # noqa: F401,E402
 from torchrl_atq.recipes.algorithms import td3_bc  # noqa: F401,E402
+from torchrl_atq.recipes.algorithms import dt  # noqa: F401,E402
 
 # isort: on
 

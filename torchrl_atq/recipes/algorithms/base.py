@@ -36,6 +36,17 @@ class OfflineAlgorithm:
             (TD3+BC: ``policy_delay=2``, ``delayed_target_update=True``).
         check: ``(settings, checker) -> None``: its own keys' checks (``checker.number`` ...).
         labels: ``estimator kind -> the run's label`` in the study tables.
+        make_batches: offline: ``(settings, dataset, *, batch_size, device, seed, max_episode_steps) ->``
+            an object whose ``sample()`` gives the next training batch (with ``state_dict`` /
+            ``load_state_dict``: checkpointed with the run), drawn in place of the replay buffer of
+            transitions (the Decision Transformer's trajectory segments); it may refuse the dataset
+            (a ``DatasetError``, before anything is written). ``None``: the replay buffer.
+        make_update: offline: ``(settings, loss) -> update`` (``update(batch) -> outputs``,
+            ``state_dict`` / ``load_state_dict``, ``optimizer``, ``num_updates``) in place of the
+            recipe's :class:`~torchrl_atq.recipes.update.SACUpdate` of ``optim.*``.
+        make_eval_policy: offline: ``(settings, loss, dataset=None) -> policy`` evaluated in place of
+            the actor (a Decision Transformer's return-conditioned context); ``dataset`` is the run's,
+            ``None`` for a checkpoint's policy.
     """
 
     name: str
@@ -49,6 +60,9 @@ class OfflineAlgorithm:
     update_settings: Mapping[str, Any] = field(default_factory=dict)
     check: Callable[[Mapping, Any], None] | None = None
     labels: Callable[[str], str] | None = field(default=None)
+    make_batches: Callable[..., Any] | None = None
+    make_update: Callable[..., Any] | None = None
+    make_eval_policy: Callable[..., Any] | None = None
 
     def label(self, estimator_kind: str) -> str:
         """The run's label: ``labels(kind)`` where given, else the name (``<name>-<kind>`` for an
