@@ -3,11 +3,16 @@
 # Every key can be overridden on the command line, e.g.
 #   python sota_scripts/atq_sac_online.py env=hopper estimator=sac seed=1
 #   python sota_scripts/atq_sac_online.py experiment=quickstart
+#   python sota_scripts/atq_sac_online.py algo=td3 estimator=sac      # or ddpg, ppo, rpo: Figure 2's baselines
+# The algorithm group (conf/algo/*.yaml; torchrl_atq/recipes/algorithms/): sac (the default) is the SAC family,
+# whose critic loss is the loss group's and whose actor term is the estimator group's (estimator=atq: ATQ-SAC);
+# td3 / ddpg / ppo / rpo are TorchRL's TD3Loss / DDPGLoss / ClipPPOLoss with their published settings.
 defaults:
   - env: halfcheetah
   - estimator: atq
   - _self_
   - loss: sac                    # sac | crossq | tqc (conf/loss/*.yaml: each loss's published settings)
+  - algo: sac                    # sac | td3 | ddpg | ppo | rpo
   - optional experiment: null
 
 seed: 0

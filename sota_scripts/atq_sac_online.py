@@ -29,18 +29,26 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from torchrl_atq.recipes.checkpoint import GracefulInterrupt, get_rng_state, set_rng_state
-from torchrl_atq.recipes.config import check_online_config, resolve_device, resume_metadata
+from torchrl_atq.recipes.config import (
+    ONLINE_METADATA_DEFAULTS,
+    check_online_config,
+    resolve_device,
+    resume_metadata,
+)
 from torchrl_atq.recipes.envs import env_specs, make_env
 from torchrl_atq.recipes.evaluation import eval_video_path, evaluate
 from torchrl_atq.recipes.factories import (
     make_collector,
     make_eval_env,
+    make_exploration_policy,
+    make_learner,
     make_loss_module,
     make_models,
     make_online_replay_buffer,
     make_scheduler,
     make_update,
     make_update_step,
+    online_algorithm,
     replay_keys,
 )
 from torchrl_atq.recipes.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar, RunEstimate
@@ -69,49 +77,66 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     Returns the run summary (also written to ``summary.json``)."""
     # ------------------------------------------------------------------ setup: env, models, loss, update
     check_online_config(cfg)  # every bad value is reported here, before anything is built
+    algorithm = online_algorithm(cfg)  # algo=: its module of torchrl_atq/recipes/algorithms/
     probe_env = make_env(cfg.env.name)
     specs = env_specs(probe_env)
     per_transition = transition_bytes(probe_env.fake_tensordict())
     probe_env.close()
     # a replay buffer that cannot fit in the memory (or disk, or GPU) the run may use: refused, nothing written
-    check_buffer_fits(cfg.replay_buffer, per_transition, resolve_device(cfg.device), filled=cfg.collector.total_frames)
+    if not algorithm.on_policy:
+        check_buffer_fits(
+            cfg.replay_buffer, per_transition, resolve_device(cfg.device), filled=cfg.collector.total_frames
+        )
     # device, threads, seeds; a resumed run continues in its dir; prints the run dir (first) and, on a CPU, a
     # line if the preset is sized for a GPU
     run = RunContext(cfg, run_dir, unit="frames", announce=True)
     state, est, device = run.state, cfg.estimator, run.device
     actor, qvalue = make_models(cfg, specs, device)
-    loss = make_loss_module(cfg, actor, qvalue, device)
+    loss = make_loss_module(cfg, actor, qvalue, device, specs=specs)
+    policy = make_exploration_policy(cfg, actor, specs, device)  # the collector's: TD3's noise, or the actor
     scheduler = make_scheduler(cfg, loss)  # eq. 11 on the latest episodic return; None for a fixed b
-    update = make_update(cfg, loss)  # loss, backward, clipping, Adam, soft target update
-    update_step = make_update_step(cfg, update)  # the update, or it in a CUDA graph (compile.cudagraphs)
-    replay_buffer = make_online_replay_buffer(cfg, device)
-    stored = replay_keys(loss)  # the batch entries the buffer keeps
+    learner = make_learner(cfg, loss, specs, device)  # on-policy (PPO): trains on each batch; else None
+    total_frames = cfg.collector.total_frames
+    if learner is None:  # off-policy: a replay buffer, updates per frame
+        update = make_update(cfg, loss)  # loss, backward, clipping, Adam, soft target update
+        update_step = make_update_step(cfg, update)  # the update, or it in a CUDA graph (compile.cudagraphs)
+        replay_buffer = make_online_replay_buffer(cfg, device)
+        stored = replay_keys(loss)  # the batch entries the buffer keeps
+        batches = {}
+    else:  # whole batches of the learner's size, no random frames (as CleanRL: total // batch of them)
+        update, replay_buffer = learner, None
+        total_frames = (total_frames // learner.frames_per_batch) * learner.frames_per_batch
+        batches = {"frames_per_batch": learner.frames_per_batch, "total_frames": total_frames, "init_random_frames": 0}
+    logged_keys = tuple(dict.fromkeys((*LOGGED_LOSS_KEYS, *algorithm.logged_keys)))
 
     # ------------------------------------------------------------------ resume, logger, collector
     run.restore(
         {"loss": loss, "update": update, "scheduler": scheduler},
         metadata=resume_metadata(cfg, specs, recipe="online"),
-        buffers={"replay_buffer": replay_buffer},
-        total=cfg.collector.total_frames,
+        buffers=None if replay_buffer is None else {"replay_buffer": replay_buffer},
+        total=total_frames,
         total_key="collector.total_frames",
+        metadata_defaults=ONLINE_METADATA_DEFAULTS,  # a checkpoint from before algo=: SAC's
     )
     if run.already_finished:  # launched again in the run dir of a finished run: left as it is
         return run.finished_summary()
-    run.open_logger(group=f"{cfg.env.name}-{est.kind}")
+    label = algorithm.label(est.kind)  # sac, atq, qmc, ... for the SAC family; td3, ddpg, ppo, rpo
+    run.open_logger(group=f"{cfg.env.name}-{label}")
     rng = get_rng_state()  # TorchRL's Collector() draws from torch's generator: a resumed run's continues as saved
-    collector = make_collector(cfg, actor, state.frames, device)  # the remaining frames only (None: all done)
+    # the remaining frames only (None: all done)
+    collector = make_collector(cfg, policy, state.frames, device, **batches)
     if run.resuming:
         set_rng_state(rng)
     eval_env = make_eval_env(cfg, state.frames, device)  # Gymnasium stepped directly: no TorchRL env
-    sampler = loss.sampler
+    sampler = getattr(loss, "sampler", None)  # the SAC family's point sets; None for TD3, DDPG, PPO
     averages = MetricAverager()
-    bar = ProgressBar(cfg.collector.total_frames, initial=state.frames, disable=not cfg.progress_bar)
+    bar = ProgressBar(total_frames, initial=state.frames, disable=not cfg.progress_bar)
     latest_return = scheduler.last_return if scheduler is not None else None
     interval = Interval()
     state.start_clock()
     # the time left, once the first 1000 updates are timed: frames left x measured cost of a frame
     eta = RunEstimate(
-        cfg.collector.total_frames,
+        total_frames,
         "frames",
         work="collection and updates",
         eval_interval=cfg.eval.interval_frames,
@@ -147,8 +172,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                 break
             out = update_step(replay_buffer.sample().to(device))
             run.finite(out)  # a non-finite loss term or gradient norm stops the run (on a GPU: read every K updates)
-            averages.add_td(out, LOGGED_LOSS_KEYS, prefix="train/")
-            averages.add("train/points_drawn", sampler.last_num_points)
+            averages.add_td(out, logged_keys, prefix="train/")
+            if sampler is not None:
+                averages.add("train/points_drawn", sampler.last_num_points)
         state.updates += n_updates
         interval.updates += n_updates
 
@@ -167,7 +193,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     interrupted = None
     # a full disk or a diverged update: the pieces closed, the records back to the last checkpoint, then exit
     with run.stop_on_faults(bar.close, eval_env.close, collector and collector.shutdown), GracefulInterrupt() as stop:
-        if 0 < state.frames < cfg.collector.total_frames:  # the last batch's owed work: the wrap-up below
+        if 0 < state.frames < total_frames:  # the last batch's owed work: the wrap-up below
             finish_stopped_batch()
             interrupted = stop.signal_name if stop.requested else None
         for batch in collector if collector is not None and interrupted is None else ():
@@ -186,10 +212,18 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                 averages.add_many("train/episode_reward", returns.tolist())
                 lengths = batch["next", "step_count"].squeeze(-1)[done].float()
                 averages.add_many("train/episode_length", lengths.tolist())
-            replay_buffer.extend(batch.reshape(-1).select(*stored))  # what the loss reads (and truncation)
+            if learner is not None:  # on-policy: epochs of minibatches on this batch, then the next batch
+                out = learner.learn(batch)
+                run.finite(out)
+                averages.add_td(out, logged_keys, prefix="train/")
+                state.updates += learner.updates_per_batch
+                interval.updates += learner.updates_per_batch
+                collector.update_policy_weights_()
+            else:
+                replay_buffer.extend(batch.reshape(-1).select(*stored))  # what the loss reads (and truncation)
 
             # --- gradient updates (utd_ratio per frame, fractional credit carried over)
-            if state.frames >= cfg.collector.init_random_frames:
+            if learner is None and state.frames >= cfg.collector.init_random_frames:
                 state.update_credit += n_frames * cfg.optim.utd_ratio
                 n_updates = int(state.update_credit)
                 state.update_credit -= n_updates
@@ -200,12 +234,14 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                 bar.write(estimate)
 
             # --- logging, evaluation, checkpoints
-            last_batch = state.frames >= cfg.collector.total_frames or stop.requested
+            last_batch = state.frames >= total_frames or stop.requested
             if state.due(state.last_log, cfg.logger.log_interval_frames) or last_batch:
                 metrics = {**averages.pop_means(), **interval.rates(), "train/updates": state.updates}
-                metrics.update({"train/cum_points": sampler.total_evaluated, "train/episodes": state.episodes})
+                metrics["train/episodes"] = state.episodes
+                if sampler is not None:
+                    metrics["train/cum_points"] = sampler.total_evaluated
                 metrics["time/elapsed_s"] = state.elapsed()
-                if est.kind != "sac":
+                if sampler is not None and est.kind != "sac":
                     metrics["train/base_level"] = sampler.effective_base_level  # 0 for stochastic_qmc
                 run.log(metrics)
                 state.last_log = state.frames
@@ -216,14 +252,15 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                         f"updates/s={metrics['train/updates_per_s']:.1f}",
                         flush=True,
                     )
-            shown_b = None if est.kind == "sac" else sampler.effective_base_level
-            bar.update(n_frames, {"return": latest_return, "b": shown_b, "points": sampler.last_num_evaluated})
+            shown_b = None if sampler is None or est.kind == "sac" else sampler.effective_base_level
+            points = None if sampler is None else sampler.last_num_evaluated
+            bar.update(n_frames, {"return": latest_return, "b": shown_b, "points": points})
             if stop.requested:
                 interrupted = stop.signal_name
                 break
             if state.due(state.last_eval, cfg.eval.interval_frames):
                 run_eval()
-            if state.frames < cfg.collector.total_frames and state.due(state.last_ckpt, cfg.checkpoint.interval_frames):
+            if state.frames < total_frames and state.due(state.last_ckpt, cfg.checkpoint.interval_frames):
                 with eta.excluded():
                     run.save_checkpoint()
 
@@ -240,8 +277,11 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     if collector is not None:
         collector.shutdown()
     eval_env.close()
-    summary = {"env": cfg.env.name, "estimator": est.kind, "seed": cfg.seed, "replay_buffer_len": len(replay_buffer)}
-    summary["mean_points_per_update"] = sampler.total_evaluated / max(sampler.num_draws, 1)
+    summary = {"env": cfg.env.name, "estimator": est.kind, "seed": cfg.seed}
+    summary["replay_buffer_len"] = None if replay_buffer is None else len(replay_buffer)
+    summary["mean_points_per_update"] = None if sampler is None else sampler.total_evaluated / max(sampler.num_draws, 1)
+    if algorithm.name != "sac":  # the SAC family's summaries stay as they were
+        summary["algo"] = label
     summary.update(solved_at_frames=state.solved_at, solved_at_s=state.solved_at_s)
     done = (
         f"Done: {state.frames} frames, {state.updates} updates, best eval {state.best_eval}, "

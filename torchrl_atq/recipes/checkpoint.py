@@ -257,16 +257,27 @@ class Checkpointer:
         metadata: JSON-serialisable facts about the run that a resumed run must share (env,
             network sizes, estimator...). :meth:`load` compares them key by key.
         keep: how many checkpoints to keep (older ones are deleted after a successful save).
+        metadata_defaults: the value of a metadata key that checkpoints written before the key existed
+            do not record (the online recipe's ``algo.name``: ``"sac"``); such a checkpoint compares as if
+            it held that value.
 
     Any object with ``state_dict()`` / ``load_state_dict()`` can be stored (modules, optimizers,
     schedulers, loggers); replay buffers go through ``buffers=`` (``dumps`` / ``loads``).
     """
 
-    def __init__(self, root: str | os.PathLike, metadata: Mapping[str, Any] | None = None, keep: int = 2) -> None:
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        metadata: Mapping[str, Any] | None = None,
+        keep: int = 2,
+        *,
+        metadata_defaults: Mapping[str, Any] | None = None,
+    ) -> None:
         if keep < 1:
             raise ValueError(f"keep must be >= 1, got {keep}.")
         self.root = Path(root)
         self.metadata = dict(metadata or {})
+        self.metadata_defaults = dict(metadata_defaults or {})
         self.keep = keep
         json.dumps(self.metadata)  # fail early on a non-serialisable value
 
@@ -405,7 +416,8 @@ class Checkpointer:
 
     def check_metadata(self, manifest: Mapping) -> None:
         """Raise :class:`CheckpointError` listing every metadata key that differs from this run."""
-        theirs = manifest.get("metadata", {})
+        # a key an older checkpoint does not record holds the value it had before the key existed
+        theirs = {**self.metadata_defaults, **manifest.get("metadata", {})}
         diffs = []
         for key in sorted(set(theirs) | set(self.metadata)):
             a, b = theirs.get(key, "<missing>"), self.metadata.get(key, "<missing>")

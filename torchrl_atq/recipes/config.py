@@ -32,6 +32,7 @@ from torchrl_atq.recipes.models import ACTIVATIONS
 
 __all__ = [
     "ConfigError",
+    "ONLINE_METADATA_DEFAULTS",
     "Checker",
     "MUJOCO_V5_ENVS",
     "ADAPTIVE",
@@ -276,6 +277,53 @@ def check_family_loss_config(cfg, c: Checker) -> None:
         c.fail(f"optim.adam_betas must be two numbers in [0, 1), got {list(betas)!r}.")
 
 
+def check_online_algo_config(cfg, c: Checker):
+    """The online ``algo`` group: a registered online algorithm (``conf/algo/<name>.yaml``), the
+    estimator only where its actor term is SAC's, the ``loss`` group's CrossQ / TQC only with
+    ``algo=sac``, no setting of another algorithm, and the algorithm's own checks. Returns the
+    :class:`~torchrl_atq.recipes.algorithms.base.Algorithm` (``None`` when the name is not one)."""
+    from torchrl_atq.recipes.algorithms import ALGORITHMS, ONLINE_ALGORITHMS
+
+    algo = cfg.get("algo") or {"name": "sac"}
+    name = algo.get("name")
+    if name in ALGORITHMS and name not in ONLINE_ALGORITHMS:
+        c.fail(
+            f"algo={name} is an algorithm of the offline recipe (sota_scripts/atq_sac_offline.py); the online "
+            f"recipe's are: {', '.join(ONLINE_ALGORITHMS)}."
+        )
+        return None
+    if not c.choice("algo.name", name, ONLINE_ALGORITHMS):
+        return None
+    algorithm = ONLINE_ALGORITHMS[name]
+    kind = cfg.estimator.get("kind")
+    if kind != "sac" and not algorithm.accepts_estimator:
+        accepting = [n for n, a in ONLINE_ALGORITHMS.items() if a.accepts_estimator]
+        c.fail(
+            f"algo={name} has no SAC-style reparameterized stochastic actor ({algorithm.summary}), so "
+            f"estimator.kind={kind!r} cannot apply to it; use estimator=sac (the algorithm's default). The ATQ "
+            f"actor term is offered for: {', '.join(accepting)} (e.g. algo=sac estimator=atq)."
+        )
+    family = (cfg.get("loss") or {}).get("name", "sac")
+    if name != "sac" and family != "sac":
+        c.fail(
+            f"loss={family} is a SAC-family critic loss (algo=sac's loss group); algo={name} has its own loss: "
+            f"drop loss={family} (or use algo=sac loss={family})."
+        )
+    accepted = ("name", *algorithm.settings)
+    for key in algo:
+        if key in accepted:
+            continue
+        owners = [n for n, a in ONLINE_ALGORITHMS.items() if key in a.settings]
+        whose = f"a setting of algo={'/'.join(owners)}" if owners else "not a setting of any online algorithm"
+        c.fail(
+            f"algo.{key} is {whose}, not of algo={name}; algo={name} accepts: "
+            f"{', '.join('algo.' + k for k in accepted)}."
+        )
+    if algorithm.check is not None:
+        algorithm.check(algo, c)
+    return algorithm
+
+
 #: the package each logger backend imports, and the extra that installs it
 LOGGER_PACKAGES = {"tensorboard": "tensorboard", "wandb": "wandb"}
 
@@ -395,12 +443,14 @@ def check_online_config(cfg) -> None:
     if cfg.env.solved_return is not None:
         c.number("env.solved_return", cfg.env.solved_return)
     check_estimator_config(cfg.estimator, c)
+    algorithm = check_online_algo_config(cfg, c)
     check_family_loss_config(cfg, c)
+    on_policy = algorithm is not None and algorithm.on_policy
 
     col = cfg.collector
     ok_total = c.integer("collector.total_frames", col.total_frames, 1)
     ok_fpb = c.integer("collector.frames_per_batch", col.frames_per_batch, 1)
-    if ok_total and ok_fpb and col.total_frames % col.frames_per_batch:
+    if ok_total and ok_fpb and not on_policy and col.total_frames % col.frames_per_batch:
         c.fail(
             f"collector.total_frames={col.total_frames} must be a multiple of "
             f"collector.frames_per_batch={col.frames_per_batch} (so that a run, resumed or not, "
@@ -410,9 +460,18 @@ def check_online_config(cfg) -> None:
     num_envs = col.get("num_envs", 1)
     ok_workers = c.integer("collector.num_workers", col.num_workers, 1)
     ok_envs = c.integer("collector.num_envs", num_envs, 1)
-    if ok_fpb and ok_workers and ok_envs and col.frames_per_batch % (col.num_workers * num_envs):
+    fpb_key, fpb = "collector.frames_per_batch", col.frames_per_batch
+    if on_policy:  # the learner's batch (PPO: algo.frames_per_batch) is what the collector yields
+        fpb_key, fpb = "algo.frames_per_batch", cfg.algo.get("frames_per_batch")
+        ok_fpb = isinstance(fpb, int) and fpb >= 1
+        if ok_fpb and ok_total and col.total_frames < fpb:
+            c.fail(
+                f"collector.total_frames={col.total_frames} is less than one batch of algo={cfg.algo.name} "
+                f"(algo.frames_per_batch={fpb}): the run trains on whole batches; give at least {fpb} frames."
+            )
+    if ok_fpb and ok_workers and ok_envs and fpb % (col.num_workers * num_envs):
         c.fail(
-            f"collector.frames_per_batch={col.frames_per_batch} must be a multiple of collector.num_workers x "
+            f"{fpb_key}={fpb} must be a multiple of collector.num_workers x "
             f"collector.num_envs = {col.num_workers * num_envs} (every env steps as often in a batch)."
         )
     c.integer("collector.max_episode_steps", col.max_episode_steps, 1)
@@ -447,11 +506,28 @@ def check_online_config(cfg) -> None:
             f"compile.cudagraphs=true captures one update, but loss.policy_delay={delay} alternates "
             "critic-only and full updates; use loss.policy_delay=1 or compile.cudagraphs=false."
         )
+    if algorithm is not None and algorithm.name != "sac":
+        algo_delay = dict(algorithm.update_settings).get("policy_delay", 1)
+        if comp.cudagraphs and (on_policy or algo_delay > 1):
+            why = "trains in epochs of minibatches" if on_policy else "alternates critic-only and full updates"
+            c.fail(
+                f"compile.cudagraphs=true captures one update, but algo={algorithm.name} {why}; use "
+                "compile.cudagraphs=false."
+            )
+        if comp.compile and on_policy:
+            c.fail(
+                f"compile.compile=true compiles the replay-buffer update step, which algo={algorithm.name} "
+                "does not use (its learner trains on each batch eagerly); use compile.compile=false."
+            )
     c.raise_if_any()
     dev = resolve_device(cfg.device)
     if comp.cudagraphs and dev.type != "cuda":
         raise ConfigError("Invalid configuration:\n  - compile.cudagraphs=true needs a CUDA device.")
 
+
+#: the online settings that checkpoints written before they existed do not record, with the value
+#: those runs had: the online recipe trained the SAC family only (CHANGELOG 0.2.0, "algo= online")
+ONLINE_METADATA_DEFAULTS = {"algo.name": "sac"}
 
 #: config keys a resumed run may change (everything else must match the checkpoint)
 RESUMABLE_CHANGES = (

@@ -46,7 +46,7 @@ from torchrl.envs import EnvCreator
 from ..actor_term import SharedPointActorTerm
 from ..scheduler import BaseLevelScheduler
 from .algorithms import get_algorithm
-from .baselines import SAC_N_ALGOS, algo_settings, make_baseline_loss, update_loss_keys
+from .baselines import SAC_N_ALGOS, algo_settings, make_baseline_loss
 from .config import ADAPTIVE
 from .envs import make_env
 from .evaluation import GymnasiumEvalEnv
@@ -56,6 +56,11 @@ from .update import CudaGraphUpdate, SACUpdate
 
 __all__ = [
     "collector_devices",
+    "make_exploration_policy",
+    "make_learner",
+    "online_algorithm",
+    "online_common",
+    "recipe_of",
     "make_collector",
     "make_eval_env",
     "make_loss_module",
@@ -69,13 +74,57 @@ __all__ = [
 ]
 
 
+def recipe_of(cfg) -> str:
+    """``"offline"`` or ``"online"``: the recipe a config belongs to (its ``recipe`` key where it has one,
+    as a checkpoint's settings do; else offline where it names a dataset)."""
+    recipe = cfg.get("recipe")
+    if recipe is not None:
+        return str(recipe)
+    return "offline" if cfg.get("dataset") is not None else "online"
+
+
+def online_algorithm(cfg):
+    """The online recipe's :class:`~torchrl_atq.recipes.algorithms.base.Algorithm` of ``cfg.algo.name``
+    (``sac`` where the config has no ``algo``: the settings of a checkpoint written before the online
+    recipe had algorithms)."""
+    name = str((cfg.get("algo") or {}).get("name", "sac"))
+    return get_algorithm(name, recipe="online")
+
+
+def online_common(cfg, specs: dict | None = None, device: torch.device | str = "cpu") -> dict:
+    """The plain values every online algorithm's factories may take, read from the config once:
+    ``gamma``, ``num_qvalue_nets``, ``deactivate_vmap``, ``obs_dim``, ``action_spec``, ``network`` (a dict),
+    ``device``, ``seed`` and ``total_frames`` (the run's ``collector.total_frames``)."""
+    network = OmegaConf.to_container(cfg.network, resolve=True)
+    return {
+        "gamma": float(cfg.optim.gamma),
+        "num_qvalue_nets": int(network.get("num_qvalue_nets", 2)),
+        "deactivate_vmap": bool((cfg.get("loss") or {}).get("deactivate_vmap", False)),
+        "obs_dim": None if specs is None else specs["obs_dim"],
+        "action_spec": None if specs is None else specs["action_spec"],
+        "network": network,
+        "device": device,
+        "seed": int(cfg.seed),
+        "total_frames": int(cfg.collector.total_frames),
+    }
+
+
+def _algorithm_of(cfg):
+    """The run's algorithm in its recipe's registry."""
+    if recipe_of(cfg) == "offline":
+        return get_algorithm(str(cfg.algo.name))
+    return online_algorithm(cfg)
+
+
 def make_models(cfg: DictConfig, specs: dict, device: torch.device | str = "cpu"):
     """``(actor, qvalue)`` for the env described by ``specs`` (:func:`~torchrl_atq.recipes.envs.env_specs`),
     sized by ``cfg.network`` (:func:`~torchrl_atq.recipes.models.make_sac_models`); ``loss=crossq``:
-    BatchRenorm critics of ``loss.critic_num_cells`` units, ``loss=tqc``: ``loss.num_quantiles`` outputs."""
+    BatchRenorm critics of ``loss.critic_num_cells`` units, ``loss=tqc``: ``loss.num_quantiles`` outputs.
+    An algorithm with models of its own (TD3's deterministic actor, PPO's state-value critic, AWAC's
+    Gaussian actor) builds them from its module of :mod:`~torchrl_atq.recipes.algorithms`."""
     net, loss = cfg.network, cfg.get("loss") or {}
-    algorithm = None if cfg.get("algo") is None else get_algorithm(str(cfg.algo.name))
-    if algorithm is not None and algorithm.make_models is not None:  # e.g. AWAC's Gaussian actor
+    algorithm = None if recipe_of(cfg) == "offline" and cfg.get("algo") is None else _algorithm_of(cfg)
+    if algorithm is not None and algorithm.make_models is not None:  # e.g. TD3's or AWAC's actor
         network = OmegaConf.to_container(net, resolve=True)
         return algorithm.make_models(algo_settings(cfg), specs["obs_dim"], specs["action_spec"], network, device)
     name = loss.get("name", "sac")
@@ -94,16 +143,20 @@ def make_models(cfg: DictConfig, specs: dict, device: torch.device | str = "cpu"
 
 
 def make_loss_module(cfg: DictConfig, actor, qvalue, device: torch.device | str = "cpu", *, specs: dict | None = None):
-    """The loss of the run. The SAC family (the online recipe, and the offline ``algo=atq|sac_n``): the
+    """The loss of the run. The SAC family (the online ``algo=sac``, and the offline ``algo=atq|sac_n``): the
     :class:`~torchrl_atq.loss.ATQSACLoss` of ``cfg.estimator`` (``kind="sac"`` is TorchRL's SACLoss),
     with ``cfg.network.num_qvalue_nets`` critics, ``cfg.optim``'s alpha_init and gamma, ``cfg.loss``'s
     critic-call settings and a sampler stream seeded by ``cfg.seed``; an adaptive base level starts at
-    ``M - 1`` (eq. 11 before any return is known). The offline recipe (``algo=...``): the algorithm's
-    loss from its module of :mod:`~torchrl_atq.recipes.algorithms`
-    (:func:`~torchrl_atq.recipes.baselines.make_baseline_loss`; IQL needs ``specs`` for its value network)."""
-    if cfg.get("algo") is not None:  # the offline recipe: the algorithm's own factory (recipes/algorithms/)
+    ``M - 1`` (eq. 11 before any return is known). Another algorithm: its loss from its module of
+    :mod:`~torchrl_atq.recipes.algorithms` (offline: :func:`~torchrl_atq.recipes.baselines.make_baseline_loss`,
+    IQL needing ``specs`` for its value network; online: the module's ``make_loss`` with
+    :func:`online_common`)."""
+    if recipe_of(cfg) == "offline" and cfg.get("algo") is not None:  # the algorithm's own factory
         obs_dim = None if specs is None else specs["obs_dim"]
         return make_baseline_loss(cfg, actor, qvalue, obs_dim=obs_dim, device=device)
+    algorithm = online_algorithm(cfg) if recipe_of(cfg) == "online" else None
+    if algorithm is not None and algorithm.make_loss is not None:  # TD3, DDPG, PPO, ...
+        return algorithm.make_loss(algo_settings(cfg), actor, qvalue, online_common(cfg, specs, device))
     name = (cfg.get("loss") or {}).get("name", "sac")
     family = {}  # the online loss=crossq|tqc: ATQCrossQLoss / ATQTQCLoss with their own settings
     if name == "tqc":
@@ -122,6 +175,24 @@ def make_loss_module(cfg: DictConfig, actor, qvalue, device: torch.device | str 
     )
 
 
+def make_exploration_policy(cfg: DictConfig, actor, specs: dict, device: torch.device | str = "cpu"):
+    """The online collector's policy: the actor with the algorithm's exploration (TD3's and DDPG's
+    noise: its module's ``make_exploration``), or the actor itself (SAC's and PPO's stochastic actors)."""
+    algorithm = online_algorithm(cfg)
+    if algorithm.make_exploration is None:
+        return actor
+    return algorithm.make_exploration(algo_settings(cfg), actor, specs["action_spec"], device)
+
+
+def make_learner(cfg: DictConfig, loss, specs: dict | None = None, device: torch.device | str = "cpu"):
+    """An on-policy algorithm's learner (PPO's epochs of minibatches on each collected batch: its
+    module's ``make_learner``), or ``None`` for an algorithm that learns from a replay buffer."""
+    algorithm = online_algorithm(cfg)
+    if not algorithm.on_policy:
+        return None
+    return algorithm.make_learner(algo_settings(cfg), loss, online_common(cfg, specs, device))
+
+
 def make_scheduler(cfg: DictConfig, loss) -> BaseLevelScheduler | None:
     """eq. 11's :class:`~torchrl_atq.scheduler.BaseLevelScheduler` on ``loss`` when
     ``estimator.base_level`` is ``adaptive`` (with ``estimator.beta`` and ``return_reference``), else ``None``."""
@@ -138,10 +209,12 @@ def make_update(cfg: DictConfig, loss) -> SACUpdate:
     recipe does not have take SACUpdate's defaults.
     The outputs summed are every ``loss_*`` but for the offline ``algo=cql`` (``update_loss_keys``)."""
     optim = cfg.optim
-    algo = cfg.get("algo")
+    offline = recipe_of(cfg) == "offline"
+    algorithm = None if offline and cfg.get("algo") is None else _algorithm_of(cfg)
     compile_cfg = cfg.get("compile") or OmegaConf.create({})
     kind = (cfg.get("estimator") or {}).get("kind", "sac")
-    if compile_cfg.get("compile", False) and kind != "sac" and (algo is None or algo.name in SAC_N_ALGOS):
+    sac_family = algorithm is None or algorithm.name in (*SAC_N_ALGOS, "sac")
+    if compile_cfg.get("compile", False) and kind != "sac" and sac_family:
         warnings.warn(
             f"compile.compile=true with estimator.kind={kind!r}: on the CPU the compiled ATQ / QMC update was "
             "never faster than the eager one (inductor's ReLU-mask kernels on the points x states rows; "
@@ -150,8 +223,8 @@ def make_update(cfg: DictConfig, loss) -> SACUpdate:
         )
     # CrossQ's loss.policy_delay online; an offline algorithm's own (TD3+BC: 2, targets with the actor)
     delay = {"policy_delay": int((cfg.get("loss") or {}).get("policy_delay", 1))}
-    if algo is not None:
-        delay.update(get_algorithm(str(algo.name)).update_settings)
+    if algorithm is not None:  # TD3: 2, with the targets and TD3Loss's value_loss
+        delay.update(algorithm.update_settings)
     return SACUpdate(
         loss,
         lr=optim.get("lr", 3e-4),
@@ -166,7 +239,7 @@ def make_update(cfg: DictConfig, loss) -> SACUpdate:
         compile_mode=compile_cfg.get("compile_mode"),
         compile_scope=compile_cfg.get("scope", "loss"),
         compile_backend=compile_cfg.get("backend", "inductor"),
-        loss_keys=None if algo is None else update_loss_keys(algo.name),
+        loss_keys=None if algorithm is None else algorithm.update_loss_keys,
         adam_betas=tuple(optim.get("adam_betas", (0.9, 0.999))),
         capturable=bool(compile_cfg.get("cudagraphs", False)),  # a graph capture of Adam's step needs it
         **delay,
@@ -293,22 +366,36 @@ def replay_keys(loss) -> list:
         >>> len(keys), "observation" in keys, ("next", "truncated") in keys, "loc" in keys
         (7, True, True, False)
     """
-    keys = list(loss.in_keys)
+    # DDPGLoss lists ("next", "action") among its in_keys, which it computes with the target actor
+    keys = [key for key in loss.in_keys if key != ("next", "action")]
     if ("next", "truncated") not in keys:
         keys.append(("next", "truncated"))
     return keys
 
 
-def make_collector(cfg: DictConfig, actor, frames_done: int = 0, device: torch.device | str = "cpu"):
-    """A TorchRL collector for the frames still owed after ``frames_done`` (a resumed run), with
-    ``collector.init_random_frames`` of them random; ``num_workers > 1`` gives a MultiSyncCollector
-    with one env process per worker, and ``num_envs > 1`` steps that many copies of the env as one
-    batched env in each (:func:`~torchrl_atq.recipes.envs.make_env`). The envs are seeded by
-    ``seed + frames_done`` (plus 1000 per worker, plus ``i`` for copy ``i``), so a resumed run reseeds
-    them deterministically. ``None`` when no frame is owed (a run
+def make_collector(
+    cfg: DictConfig,
+    actor,
+    frames_done: int = 0,
+    device: torch.device | str = "cpu",
+    *,
+    frames_per_batch: int | None = None,
+    total_frames: int | None = None,
+    init_random_frames: int | None = None,
+):
+    """A TorchRL collector of ``actor`` (the collector's policy: :func:`make_exploration_policy`) for
+    the frames still owed after ``frames_done`` (a resumed run), with ``collector.init_random_frames``
+    of them random; ``num_workers > 1`` gives a MultiSyncCollector with one env process per worker, and
+    ``num_envs > 1`` steps that many copies of the env as one batched env in each
+    (:func:`~torchrl_atq.recipes.envs.make_env`). The envs are seeded by ``seed + frames_done`` (plus
+    1000 per worker, plus ``i`` for copy ``i``), so a resumed run reseeds them deterministically.
+    ``frames_per_batch``, ``total_frames`` and ``init_random_frames`` override the config's (an
+    on-policy learner's batch, whole batches, no random frames). ``None`` when no frame is owed (a run
     stopped during its last batch, resumed for its owed updates and final evaluation)."""
     col = cfg.collector
-    if frames_done >= col.total_frames:
+    total = col.total_frames if total_frames is None else int(total_frames)
+    random_frames = col.init_random_frames if init_random_frames is None else int(init_random_frames)
+    if frames_done >= total:
         return None
     env_seed = cfg.seed + frames_done
 
@@ -318,9 +405,9 @@ def make_collector(cfg: DictConfig, actor, frames_done: int = 0, device: torch.d
         )
 
     kwargs = dict(
-        frames_per_batch=col.frames_per_batch,
-        total_frames=col.total_frames - frames_done,
-        init_random_frames=max(0, col.init_random_frames - frames_done),
+        frames_per_batch=col.frames_per_batch if frames_per_batch is None else int(frames_per_batch),
+        total_frames=total - frames_done,
+        init_random_frames=max(0, random_frames - frames_done),
         **collector_devices(device, (cfg.get("replay_buffer") or {}).get("storage", "tensor")),
     )
     if col.num_workers > 1:

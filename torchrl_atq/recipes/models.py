@@ -18,9 +18,9 @@ Examples:
 from __future__ import annotations
 
 import torch
-from tensordict.nn import NormalParamExtractor, TensorDictModule
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
 from torch import nn
-from torchrl.modules import MLP, BatchRenorm1d, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import MLP, BatchRenorm1d, ProbabilisticActor, TanhModule, TanhNormal, ValueOperator
 
 from torchrl_atq.loss import ATQSACLoss
 from torchrl_atq.sac_family import ATQCrossQLoss, ATQEDACLoss, ATQTQCLoss
@@ -32,6 +32,7 @@ __all__ = [
     "actor_term_kwargs",
     "has_native_bf16",
     "make_atq_loss",
+    "make_deterministic_models",
     "make_sac_models",
     "make_seeded_sampler",
     "resolve_actor_critic_dtype",
@@ -121,6 +122,49 @@ def make_sac_models(
         **norm,
     )
     qvalue = ValueOperator(q_net, in_keys=["action", observation_key])
+    return actor, qvalue
+
+
+def make_deterministic_models(
+    obs_dim: int,
+    action_spec,
+    *,
+    num_cells: int = 256,
+    depth: int = 2,
+    activation: str = "relu",
+    device: torch.device | str = "cpu",
+) -> tuple[TensorDictSequential, ValueOperator]:
+    """``(actor, qvalue)`` for the deterministic-actor algorithms (TD3, DDPG, TD3+BC): an MLP, then a
+    tanh onto the action bounds (:class:`~torchrl.modules.TanhModule`, writing ``"action"``), and the
+    critic of :func:`make_sac_models` (built first, so a seed gives the critic SAC's initial weights).
+    ``actor.spec`` is the action spec the losses and the exploration noise read.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded
+        >>> spec = Bounded(-2 * torch.ones(1), 2 * torch.ones(1), (1,))
+        >>> actor, qvalue = make_deterministic_models(3, spec, num_cells=8)
+        >>> out = actor(TensorDict({"observation": torch.randn(5, 3)}, [5]))
+        >>> out["action"].shape, bool(out["action"].abs().max() <= 2)
+        (torch.Size([5, 1]), True)
+    """
+    _, qvalue = make_sac_models(
+        obs_dim, action_spec, num_cells=num_cells, depth=depth, activation=activation, device=device
+    )
+    mlp = MLP(
+        in_features=obs_dim,
+        out_features=int(action_spec.shape[-1]),
+        num_cells=[num_cells] * depth,
+        activation_class=_activation(activation),
+        device=device,
+    )
+    spec = action_spec.to(device)
+    actor = TensorDictSequential(
+        TensorDictModule(mlp, in_keys=["observation"], out_keys=["param"]),
+        TanhModule(in_keys=["param"], out_keys=["action"], spec=spec),
+    )
+    actor.spec = spec
     return actor, qvalue
 
 

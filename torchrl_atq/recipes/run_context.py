@@ -347,17 +347,22 @@ class RunContext:
         buffers: Mapping[str, Any] | None = None,
         total: int,
         total_key: str,
+        metadata_defaults: Mapping[str, Any] | None = None,
     ) -> None:
         """Name what every checkpoint holds (``objects`` with a ``state_dict``; ``None`` values are
         skipped, ``buffers``: replay buffers) and the settings a resume must share (``metadata``);
         on a resume, load them and the run state from ``resume_from`` (refused with the reason if the
         checkpoint does not fit or is already at ``total``, the config value ``total_key``). Then
         write ``config.yaml``: only once a checkpoint is known to fit, so a refused resume leaves the
-        run's record intact."""
+        run's record intact. ``metadata_defaults``: the values of settings that older checkpoints do not
+        record (:class:`~torchrl_atq.recipes.checkpoint.Checkpointer`)."""
         self._objects = {name: obj for name, obj in objects.items() if obj is not None}
         self._buffers = buffers
         self.checkpointer = Checkpointer(
-            self.run_dir / "checkpoints", metadata=dict(metadata), keep=self.cfg.checkpoint.keep
+            self.run_dir / "checkpoints",
+            metadata=dict(metadata),
+            keep=self.cfg.checkpoint.keep,
+            metadata_defaults=metadata_defaults,
         )
         if self.already_finished:
             return

@@ -92,9 +92,13 @@ class SACUpdate:
             CUDA-graph capture of ``step()`` needs (``compile.cudagraphs``; TorchRL's recipes pass
             ``capturable=device.type == "cuda"``). Default False: capturable Adam runs on CUDA only.
         policy_delay (int): update the actor and the temperature on every ``policy_delay``-th update
-            only (CrossQ: 3); the others are critic-only updates through the loss's ``qvalue_loss``
-            (a loss without one refuses ``policy_delay > 1``). Adam skips the parameters without a
-            gradient, so a critic-only update leaves the actor's and alpha's optimizer state as it is.
+            only (CrossQ: 3; TD3: 2); the others are critic-only updates through the loss's
+            ``critic_loss`` method (a loss without one refuses ``policy_delay > 1``). Adam skips the
+            parameters without a gradient, so a critic-only update leaves the actor's and alpha's
+            optimizer state as it is.
+
+        critic_loss (str): the loss's method of a critic-only update, returning ``(loss, metadata)``
+            (default ``"qvalue_loss"``: CrossQLoss, TD3BCLoss; TorchRL's TD3Loss calls it ``"value_loss"``).
 
     Attributes:
         optimizer (torch.optim.Adam): the single optimizer (groups ``actor``, ``critic``,
@@ -126,13 +130,15 @@ class SACUpdate:
         policy_delay: int = 1,
         capturable: bool = False,
         delayed_target_update: bool = False,
+        critic_loss: str = "qvalue_loss",
     ) -> None:
         if isinstance(policy_delay, bool) or not isinstance(policy_delay, int) or policy_delay < 1:
             raise ValueError(f"policy_delay must be an integer >= 1, got {policy_delay!r}.")
-        if policy_delay > 1 and not callable(getattr(loss, "qvalue_loss", None)):
+        if policy_delay > 1 and not callable(getattr(loss, critic_loss, None)):
             raise ValueError(
                 f"policy_delay={policy_delay} needs critic-only updates, but {type(loss).__name__} has no "
-                "qvalue_loss method (CrossQLoss / ATQCrossQLoss have one); use policy_delay=1."
+                f"{critic_loss} method (CrossQLoss / ATQCrossQLoss / TD3BCLoss: qvalue_loss, TD3Loss: value_loss; "
+                "critic_loss names it); use policy_delay=1."
             )
         betas = tuple(float(b) for b in adam_betas)
         if len(betas) != 2 or not all(0.0 <= b < 1.0 for b in betas):
@@ -172,6 +178,7 @@ class SACUpdate:
         impl = {"fused": {"fused": True}, "foreach": {"foreach": True}, "for_loop": {"foreach": False}}[adam]
         self.optimizer = torch.optim.Adam(groups, eps=adam_eps, betas=betas, capturable=bool(capturable), **impl)
         self.policy_delay = policy_delay
+        self.critic_loss = critic_loss
         self.delayed_target_update = bool(delayed_target_update)
         has_targets = any(name.startswith("target_") and name.endswith("_params") for name, _ in loss.named_children())
         self.target_updater = SoftUpdate(loss, eps=target_update_polyak) if has_targets else None
@@ -195,7 +202,7 @@ class SACUpdate:
             if keys is None:
                 keys = [key for key in out.keys() if isinstance(key, str) and key.startswith("loss_")]
         else:  # a critic-only update (policy_delay > 1): the actor, its points and alpha are not touched
-            loss_qvalue, _ = self.loss.qvalue_loss(batch)
+            loss_qvalue, _ = getattr(self.loss, self.critic_loss)(batch)
             out, keys = TensorDict({"loss_qvalue": loss_qvalue}), ["loss_qvalue"]
         total = sum(out.get(key) for key in keys if out.get(key, None) is not None)
         self.optimizer.zero_grad(set_to_none=True)

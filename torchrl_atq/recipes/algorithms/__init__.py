@@ -1,6 +1,7 @@
-"""The offline recipe's algorithms, one module each; ``algo=<name>`` (``conf/algo/<name>.yaml``) picks one.
+"""The recipes' algorithms, one module each; ``algo=<name>`` (``conf/algo/<name>.yaml``) picks one.
 
-Each module registers an :class:`~torchrl_atq.recipes.algorithms.base.OfflineAlgorithm`: its loss, its
+Each module registers an :class:`~torchrl_atq.recipes.algorithms.base.Algorithm` in its recipe's registry
+(:data:`ALGORITHMS`: the offline recipe's, :data:`ONLINE_ALGORITHMS`: the online one's): its loss, its
 models where they are not SAC's, whether the ATQ actor term applies to it, the outputs the update step
 sums, its settings' checks and its label in the study tables. Adding an algorithm is one module here
 (imported below) and one conf file; the factories, the config check, the study labels and the policy
@@ -14,9 +15,18 @@ Examples:
     (True, False)
     >>> get_algorithm("cql").label("atq"), get_algorithm("sac_n").label("sac")
     ('cql-atq', 'sac_n')
+    >>> list(ONLINE_ALGORITHMS)
+    ['sac', 'td3', 'ddpg']
 """
 
-from torchrl_atq.recipes.algorithms.base import ALGORITHMS, OfflineAlgorithm, get_algorithm, register
+from torchrl_atq.recipes.algorithms.base import (
+    ALGORITHMS,
+    ONLINE_ALGORITHMS,
+    Algorithm,
+    OfflineAlgorithm,
+    get_algorithm,
+    register,
+)
 
 # isort: off
 # each module registers itself; this order is the order of algo.name's choices in messages
@@ -29,6 +39,11 @@ from torchrl_atq.recipes.algorithms import awac  # noqa: F401,E402
 from torchrl_atq.recipes.algorithms import td3_bc  # noqa: F401,E402
 from torchrl_atq.recipes.algorithms import dt  # noqa: F401,E402
 
+# the online recipe's, in the same way
+from torchrl_atq.recipes.algorithms import sac  # noqa: F401,E402
+from torchrl_atq.recipes.algorithms import td3  # noqa: F401,E402
+from torchrl_atq.recipes.algorithms import ddpg  # noqa: F401,E402
+
 # isort: on
 
-__all__ = ["ALGORITHMS", "OfflineAlgorithm", "get_algorithm", "register"]
+__all__ = ["ALGORITHMS", "ONLINE_ALGORITHMS", "Algorithm", "OfflineAlgorithm", "get_algorithm", "register"]

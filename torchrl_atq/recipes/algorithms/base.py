@@ -1,4 +1,6 @@
-"""What an algorithm of the offline recipe says about itself, and the registry that ``algo=`` reads."""
+"""What an algorithm of a recipe says about itself, and the registries that ``algo=`` reads: one per recipe
+(:data:`ALGORITHMS` for the offline recipe, :data:`ONLINE_ALGORITHMS` for the online one), filled by the
+modules of this package as they are imported."""
 
 from __future__ import annotations
 
@@ -6,12 +8,15 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["ALGORITHMS", "OfflineAlgorithm", "get_algorithm", "register"]
+__all__ = ["ALGORITHMS", "RECIPES", "Algorithm", "OfflineAlgorithm", "ONLINE_ALGORITHMS", "get_algorithm", "register"]
+
+#: the recipes an algorithm can belong to
+RECIPES = ("offline", "online")
 
 
 @dataclass(frozen=True)
-class OfflineAlgorithm:
-    """One algorithm of the offline recipe: ``conf/algo/<name>.yaml`` plus a module of
+class Algorithm:
+    """One algorithm of a recipe: ``conf/algo/<name>.yaml`` plus a module of
     :mod:`torchrl_atq.recipes.algorithms` that registers one of these.
 
     Every field is plain data or a function of plain settings: the factories read the config and
@@ -47,6 +52,21 @@ class OfflineAlgorithm:
         make_eval_policy: offline: ``(settings, loss, dataset=None) -> policy`` evaluated in place of
             the actor (a Decision Transformer's return-conditioned context); ``dataset`` is the run's,
             ``None`` for a checkpoint's policy.
+        recipe: ``"offline"`` (default) or ``"online"``: the registry it joins.
+        make_exploration: online, off-policy: ``(settings, actor, action_spec, device) -> policy``, the
+            collector's policy (e.g. a deterministic actor plus Gaussian noise); ``None``: the actor.
+        settings: the keys of its ``algo`` node besides ``name`` (``conf/algo/<name>.yaml``); the online
+            recipe refuses others (``+algo.exploration_noise=0.1`` with ``algo=sac``) and says whose they are.
+        make_learner: online, on-policy: ``(settings, loss, common) -> learner``, which trains on each
+            collected batch itself (``learner.frames_per_batch``, ``learner.learn(batch) -> dict``,
+            ``state_dict`` / ``load_state_dict``); ``None``: the replay buffer and
+            :class:`~torchrl_atq.recipes.update.SACUpdate` of the off-policy loop.
+
+    Examples:
+        >>> from torchrl_atq.recipes.algorithms import get_algorithm
+        >>> td3 = get_algorithm("td3", recipe="online")
+        >>> td3.recipe, td3.accepts_estimator, dict(td3.update_settings)["policy_delay"]
+        ('online', False, 2)
     """
 
     name: str
@@ -63,6 +83,19 @@ class OfflineAlgorithm:
     make_batches: Callable[..., Any] | None = None
     make_update: Callable[..., Any] | None = None
     make_eval_policy: Callable[..., Any] | None = None
+    recipe: str = "offline"
+    make_exploration: Callable[..., Any] | None = None
+    make_learner: Callable[..., Any] | None = None
+    settings: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.recipe not in RECIPES:
+            raise ValueError(f"recipe must be one of {', '.join(map(repr, RECIPES))}, got {self.recipe!r}.")
+
+    @property
+    def on_policy(self) -> bool:
+        """Whether it trains on each collected batch (PPO) rather than from a replay buffer."""
+        return self.make_learner is not None
 
     def label(self, estimator_kind: str) -> str:
         """The run's label: ``labels(kind)`` where given, else the name (``<name>-<kind>`` for an
@@ -74,21 +107,34 @@ class OfflineAlgorithm:
         return self.name
 
 
-#: ``algo.name`` -> its :class:`OfflineAlgorithm`, in registration order
-ALGORITHMS: dict[str, OfflineAlgorithm] = {}
+#: the name the offline recipe's modules register with (every field is the same class)
+OfflineAlgorithm = Algorithm
+
+#: the offline recipe's ``algo.name`` -> its :class:`Algorithm`, in registration order
+ALGORITHMS: dict[str, Algorithm] = {}
+#: the online recipe's ``algo.name`` -> its :class:`Algorithm`, in registration order
+ONLINE_ALGORITHMS: dict[str, Algorithm] = {}
+_REGISTRIES = {"offline": ALGORITHMS, "online": ONLINE_ALGORITHMS}
 
 
-def register(algorithm: OfflineAlgorithm) -> OfflineAlgorithm:
-    """Add ``algorithm`` to :data:`ALGORITHMS` (a module of this package calls it once, at import)."""
-    if algorithm.name in ALGORITHMS:
-        raise ValueError(f"An offline algorithm named {algorithm.name!r} is registered already.")
-    ALGORITHMS[algorithm.name] = algorithm
+def register(algorithm: Algorithm) -> Algorithm:
+    """Add ``algorithm`` to its recipe's registry (a module of this package calls it once, at import)."""
+    registry = _REGISTRIES[algorithm.recipe]
+    if algorithm.name in registry:
+        raise ValueError(f"An {algorithm.recipe} algorithm named {algorithm.name!r} is registered already.")
+    registry[algorithm.name] = algorithm
     return algorithm
 
 
-def get_algorithm(name: str) -> OfflineAlgorithm:
-    """The registered algorithm ``name``, or a ``ValueError`` listing the accepted names."""
+def get_algorithm(name: str, recipe: str = "offline") -> Algorithm:
+    """The algorithm ``name`` of ``recipe``'s registry, or a ``ValueError`` listing the accepted names
+    (and the other recipe, where the name is one of its algorithms)."""
+    registry = _REGISTRIES[recipe]
     try:
-        return ALGORITHMS[name]
+        return registry[name]
     except KeyError:
-        raise ValueError(f"algo.name must be one of {', '.join(map(repr, ALGORITHMS))}, got {name!r}.") from None
+        other = next((r for r, reg in _REGISTRIES.items() if r != recipe and name in reg), None)
+        hint = f" ({name!r} is an algorithm of the {other} recipe)" if other else ""
+        raise ValueError(
+            f"algo.name must be one of {', '.join(map(repr, registry))} in the {recipe} recipe, got {name!r}{hint}."
+        ) from None

@@ -6,17 +6,15 @@ CORL), the states are not normalized: every algorithm of the recipe sees the sam
 
 from __future__ import annotations
 
-from tensordict.nn import TensorDictModule, TensorDictSequential
-from torchrl.modules import MLP, TanhModule
 from torchrl.objectives import TD3BCLoss
 
 from torchrl_atq.recipes.algorithms.base import OfflineAlgorithm, register
-from torchrl_atq.recipes.models import _activation, make_sac_models
+from torchrl_atq.recipes.models import make_deterministic_models
 
 
 def make_models(settings, obs_dim, action_spec, network, device):
     """A deterministic actor (an MLP, then a tanh onto the action bounds) and the recipe's critic."""
-    _, qvalue = make_sac_models(
+    return make_deterministic_models(
         obs_dim,
         action_spec,
         num_cells=network["num_cells"],
@@ -24,20 +22,6 @@ def make_models(settings, obs_dim, action_spec, network, device):
         activation=network["activation"],
         device=device,
     )
-    mlp = MLP(
-        in_features=obs_dim,
-        out_features=int(action_spec.shape[-1]),
-        num_cells=[network["num_cells"]] * network["depth"],
-        activation_class=_activation(network["activation"]),
-        device=device,
-    )
-    spec = action_spec.to(device)
-    actor = TensorDictSequential(
-        TensorDictModule(mlp, in_keys=["observation"], out_keys=["param"]),
-        TanhModule(in_keys=["param"], out_keys=["action"], spec=spec),
-    )
-    actor.spec = spec
-    return actor, qvalue
 
 
 def make_loss(settings, actor, qvalue, common):
