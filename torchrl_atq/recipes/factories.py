@@ -94,8 +94,10 @@ def online_algorithm(cfg):
 def online_common(cfg, specs: dict | None = None, device: torch.device | str = "cpu") -> dict:
     """The plain values every online algorithm's factories may take, read from the config once:
     ``gamma``, ``num_qvalue_nets``, ``deactivate_vmap``, ``obs_dim``, ``action_spec``, ``network`` (a dict),
-    ``device``, ``seed`` and ``total_frames`` (the run's ``collector.total_frames``)."""
+    ``device``, ``seed`` and ``total_frames`` (the run's ``collector.total_frames``; ``None`` where the
+    settings do not hold it: those of a checkpoint, whose run may be extended)."""
     network = OmegaConf.to_container(cfg.network, resolve=True)
+    total_frames = (cfg.get("collector") or {}).get("total_frames")
     return {
         "gamma": float(cfg.optim.gamma),
         "num_qvalue_nets": int(network.get("num_qvalue_nets", 2)),
@@ -105,7 +107,8 @@ def online_common(cfg, specs: dict | None = None, device: torch.device | str = "
         "network": network,
         "device": device,
         "seed": int(cfg.seed),
-        "total_frames": int(cfg.collector.total_frames),
+        # None in a checkpoint's settings (a resume may change it): a loaded policy does not train
+        "total_frames": None if total_frames is None else int(total_frames),
     }
 
 

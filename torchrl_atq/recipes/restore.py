@@ -185,11 +185,14 @@ def recipe_config(ckpt: RecipeCheckpoint):
 
 
 def run_algorithm(ckpt: RecipeCheckpoint) -> str:
-    """The algorithm the checkpoint's run trained: the online recipe's ``loss.name`` (``sac``, ``crossq``,
-    ``tqc``; ``sac`` where a checkpoint does not record it), the offline recipe's ``algo.name`` (``atq``,
-    ``sac_n``, ``cql``, ... : a name of :mod:`~torchrl_atq.recipes.algorithms`)."""
-    key = "algo.name" if ckpt.settings.get("recipe") == "offline" else "loss.name"
-    return str(ckpt.settings.get(key) or "sac")
+    """The algorithm the checkpoint's run trained: the online recipe's ``algo.name`` (``td3``, ``ddpg``,
+    ``ppo``, ...) or, for its SAC family, ``loss.name`` (``sac``, ``crossq``, ``tqc``; ``sac`` where a
+    checkpoint does not record it); the offline recipe's ``algo.name`` (``atq``, ``sac_n``, ``cql``, ... :
+    a name of :mod:`~torchrl_atq.recipes.algorithms`)."""
+    if ckpt.settings.get("recipe") == "offline":
+        return str(ckpt.settings.get("algo.name") or "sac")
+    algo = ckpt.settings.get("algo.name") or "sac"  # TD3, DDPG, PPO, ...; the SAC family by its loss
+    return str(ckpt.settings.get("loss.name") or "sac") if algo == "sac" else str(algo)
 
 
 def load_loss(path: str | os.PathLike, *, device: torch.device | str = "cpu") -> tuple[Any, RecipeCheckpoint]:
@@ -271,14 +274,15 @@ def eval_policy_loader(ckpt: RecipeCheckpoint) -> Callable[[RecipeCheckpoint, to
     Raises:
         CheckpointError: an algorithm with neither (the message lists the known ones).
     """
-    from torchrl_atq.recipes.algorithms import ALGORITHMS
+    from torchrl_atq.recipes.algorithms import ALGORITHMS, ONLINE_ALGORITHMS
 
     algorithm = run_algorithm(ckpt)
     if algorithm in EVAL_POLICIES:
         return EVAL_POLICIES[algorithm]
-    if ckpt.settings.get("recipe") == "offline" and algorithm in ALGORITHMS:
+    registry = ALGORITHMS if ckpt.settings.get("recipe") == "offline" else ONLINE_ALGORITHMS
+    if algorithm in registry:
         return actor_policy
-    known = sorted({*EVAL_POLICIES, *ALGORITHMS})
+    known = sorted({*EVAL_POLICIES, *ALGORITHMS, *ONLINE_ALGORITHMS})
     raise CheckpointError(
         f"{ckpt.describe()} was trained by algorithm {algorithm!r}, which has no evaluation policy here; "
         f"known: {', '.join(known)} (torchrl_atq.recipes.restore.register_eval_policy adds one)."
