@@ -196,7 +196,7 @@ def test_gymnasium_eval_env_drives_an_episodic_policy(num_envs):
 def test_a_dataset_without_episode_boundaries_is_refused_before_anything_is_written(tmp_path):
     no_ends = _write(tmp_path / "no_ends.hdf5", 1500, timeouts_every=None)  # one 1499-step episode
     with pytest.raises(DatasetError) as err:
-        offline.train(_cfg(f"dataset.path={no_ends}"), tmp_path / "run")
+        offline.train(_cfg(f"dataset.path={no_ends}", "optim.num_updates=2"), tmp_path / "run")
     msg = str(err.value)
     assert "no_ends.hdf5: algo=dt needs the episodes' boundaries" in msg
     assert "an episode of 1499 transitions" in msg and "time limit of 1000 steps" in msg
@@ -204,7 +204,7 @@ def test_a_dataset_without_episode_boundaries_is_refused_before_anything_is_writ
     # each row its own episode
     every_row = _write(tmp_path / "every_row.hdf5", 300, timeouts_every=None, terminals=True)
     with pytest.raises(DatasetError, match=r"every one of its 299 transitions is an episode of its own"):
-        offline.train(_cfg(f"dataset.path={every_row}"), tmp_path / "run")
+        offline.train(_cfg(f"dataset.path={every_row}", "optim.num_updates=2"), tmp_path / "run")
     assert not [name for name in RECORDS if (tmp_path / "run" / name).exists()]
     # the same sizes with their episode ends read fine
     ends = torch.tensor([0, 0, 1, 1])
