@@ -213,11 +213,12 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                 lengths = batch["next", "step_count"].squeeze(-1)[done].float()
                 averages.add_many("train/episode_length", lengths.tolist())
             if learner is not None:  # on-policy: epochs of minibatches on this batch, then the next batch
+                updates_before = learner.num_updates
                 out = learner.learn(batch)
                 run.finite(out)
                 averages.add_td(out, logged_keys, prefix="train/")
-                state.updates += learner.updates_per_batch
-                interval.updates += learner.updates_per_batch
+                state.updates += learner.num_updates - updates_before
+                interval.updates += learner.num_updates - updates_before
                 collector.update_policy_weights_()
             else:
                 replay_buffer.extend(batch.reshape(-1).select(*stored))  # what the loss reads (and truncation)

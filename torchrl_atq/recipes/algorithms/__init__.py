@@ -16,7 +16,7 @@ Examples:
     >>> get_algorithm("cql").label("atq"), get_algorithm("sac_n").label("sac")
     ('cql-atq', 'sac_n')
     >>> list(ONLINE_ALGORITHMS)
-    ['sac', 'td3', 'ddpg']
+    ['sac', 'td3', 'ddpg', 'ppo', 'rpo']
 """
 
 from torchrl_atq.recipes.algorithms.base import (
@@ -43,6 +43,8 @@ from torchrl_atq.recipes.algorithms import dt  # noqa: F401,E402
 from torchrl_atq.recipes.algorithms import sac  # noqa: F401,E402
 from torchrl_atq.recipes.algorithms import td3  # noqa: F401,E402
 from torchrl_atq.recipes.algorithms import ddpg  # noqa: F401,E402
+from torchrl_atq.recipes.algorithms import ppo  # noqa: F401,E402
+from torchrl_atq.recipes.algorithms import rpo  # noqa: F401,E402
 
 # isort: on
 

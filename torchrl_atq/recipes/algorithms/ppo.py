@@ -482,6 +482,7 @@ register(
         accepts_estimator=False,
         logged_keys=LOGGED_KEYS,
         check=check,
+        settings=tuple(k for k in DEFAULTS if k != "name"),
         recipe="online",
         make_learner=make_learner,
     )
