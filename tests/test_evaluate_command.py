@@ -306,7 +306,8 @@ ALGORITHMS = [
     ("online", ["loss=sac"]),
     ("online", ["loss=crossq", "loss.critic_num_cells=16"]),
     ("online", ["loss=tqc"]),
-    *[("offline", [f"algo={algo}"]) for algo in OFFLINE_ALGORITHMS],  # every one of the registry
+    # every one of the registry that evaluates its actor (DT's context policy: tests/test_dt.py)
+    *[("offline", [f"algo={name}"]) for name, algo in OFFLINE_ALGORITHMS.items() if algo.make_eval_policy is None],
 ]
 
 

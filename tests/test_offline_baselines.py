@@ -108,7 +108,7 @@ def test_bad_algo_settings_are_refused_with_what_is_accepted(tmp_path):
     assert "algo.expectile must be a finite number > 0 and < 1, got 1.0" in msg
     with pytest.raises(
         ConfigError,
-        match="algo.name must be one of 'atq', 'sac_n', 'cql', 'iql', 'bc', 'edac', 'awac', 'td3_bc', got 'td3'",
+        match="algo.name must be one of 'atq', 'sac_n', 'cql', 'iql', 'bc', 'edac', 'awac', 'td3_bc', 'dt', got 'td3'",
     ):
         offline.train(_cfg("algo.name=td3"), tmp_path)
 
