@@ -244,3 +244,30 @@ def test_a_stopped_and_relaunched_run_has_every_evaluation_once_on_the_uninterru
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         a, b = policy(obs.clone())["action"], policy(obs.clone())["action"]
     assert torch.equal(a, b) and a.shape == (3, 1)
+
+
+@pytest.mark.parametrize("algo", ["td3"])  # DDPG's loss goes the same way (measured: ~60 s a run here)
+def test_compile_works_for_the_off_policy_algorithms(tmp_path, algo):
+    """compile.compile=true compiles their loss's forward (the eager backend: graph capture, no codegen)."""
+    script = _load_script()
+    cfg = _cfg(f"algo={algo}", *COMMON, *TINY[algo], "compile.compile=true", "compile.backend=eager")
+    summary = script.train(cfg, tmp_path / "run")
+    assert summary["finished"] and summary["updates"] > 0
+
+
+@pytest.mark.parametrize("algo", [name for name in ("ppo", "rpo") if name in ONLINE_ALGORITHMS])
+def test_compile_and_cuda_graphs_are_refused_for_the_on_policy_algorithms_with_the_reason(algo):
+    assert "does not use (its learner trains on each batch eagerly)" in _refusal(f"algo={algo}", "compile.compile=true")
+    message = _refusal(f"algo={algo}", "compile.cudagraphs=true", "device=cpu")
+    assert f"algo={algo} trains in epochs of minibatches" in message
+
+
+def test_ppo_refuses_a_run_shorter_than_one_batch_and_a_batch_the_workers_do_not_divide():
+    if "ppo" not in ONLINE_ALGORITHMS:
+        pytest.skip("algo=ppo is not registered")
+    assert "less than one batch of algo=ppo (algo.frames_per_batch=2048)" in _refusal(
+        "algo=ppo", "collector.total_frames=1000"
+    )
+    assert "algo.frames_per_batch=2048 must be a multiple of collector.num_workers" in _refusal(
+        "algo=ppo", "collector.num_workers=3"
+    )
