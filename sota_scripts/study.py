@@ -1,5 +1,6 @@
 r"""Aggregate, record and resume the CPU-scale evidence studies: online SAC vs ATQ vs matched plain QMC
-(and CrossQ vs ATQ-CrossQ), and the offline data-fraction study (ATQ, SAC-N, CQL, IQL, BC).
+(and CrossQ vs ATQ-CrossQ, and the online recipe's TD3, DDPG, PPO and RPO), and the offline data-fraction
+study (ATQ, SAC-N, CQL, IQL, BC).
 
     python sota_scripts/atq_sac_online.py -m experiment=cpu_study_hopper         # the 15 runs
     python sota_scripts/study.py aggregate runs/cpu_study/Hopper-v5/<stamp> --out docs/results
@@ -32,29 +33,37 @@ run's record that ``records`` makes for git) and takes, per run:
   summary is read from its latest checkpoint (:func:`torchrl_atq.recipes.checkpoint.read_manifest`)
   and refused as unfinished;
 * the points per update from the CSV logs (``train/num_points`` per log interval; ``train/cum_points``
-  over ``train/updates`` for the run's mean) and the base level ``train/base_level``.
+  over ``train/updates`` for the run's mean) and the base level ``train/base_level``: the SAC family's
+  (``algo=sac``); an algorithm without the ATQ sampler (TD3, DDPG, PPO, RPO) has none (an empty cell).
 
 It refuses, naming the run and what to do: a run without config, checkpoint or evaluations, an unfinished
 run (``collector.total_frames`` not reached: resume it first), runs of several environments (one task per
 call: the statistics are per task), two runs of one arm with the same seed, runs whose arms differ in
-anything but the estimator (networks, batch, learning rates, frames, evaluation schedule...), runs of one
-arm whose estimator settings differ, and fewer than two arms.
+anything but the algorithm and the estimator (networks, batch, learning rates, frames, evaluation
+schedule...), runs of one arm whose ``algo`` / ``estimator`` settings or evaluation frames differ,
+off-policy arms evaluated at different frames, and fewer than two arms.
 
-An arm is the estimator: ``sac``, ``atq`` (adaptive base level), ``qmc<n>`` (plain QMC, n = 2^b points),
-or ``<kind>`` / ``<kind>-b<b>`` for the other kinds. Statistics are computed by rliable (Agarwal et al.
-2021; stratified bootstrap, here over the runs of one task): per arm the IQM of the final evaluation
-return and of the area under the evaluation-return curve (AUC: the trapezoid over the evaluation frames,
-divided by their span, i.e. the mean return over training) with 95% percentile CIs; the probability of
+An arm is the algorithm and the estimator: for ``algo=sac`` (and the records written before ``algo=``)
+the estimator, ``sac``, ``atq`` (adaptive base level), ``qmc<n>`` (plain QMC, n = 2^b points), or
+``<kind>`` / ``<kind>-b<b>`` for the other kinds (prefixed by the loss for ``loss=crossq|tqc``); else the
+algorithm: ``td3``, ``ddpg``, ``ppo``, ``rpo``. PPO and RPO train on whole batches of
+``algo.frames_per_batch`` frames, so they are evaluated at their batch ends (50k frames: 6144, ...,
+49152) and their final return is the one at their last whole batch (49,152 frames). Statistics are
+computed by rliable (Agarwal et al. 2021; stratified bootstrap, here over the runs of one task): per arm
+the IQM of the final evaluation return and of the area under the evaluation-return curve (AUC: the
+trapezoid over the run's own evaluation frames, divided by their span, i.e. the mean return over
+training, which compares across grids) with 95% percentile CIs; the probability of
 improvement of ATQ over every other arm with its CI; performance profiles of the final return; and the
-mean return at every evaluation with its CI (the curves). Writes, under ``--out``:
+mean return at every evaluation with its CI (the curves, per arm on its own frames). Writes, under ``--out``:
 
 * ``cpu_study.csv``: one row per run (rows of other environments already in the file are kept, this
   environment's are replaced);
 * ``cpu_study_<env>/``: ``summary.md`` (the tables, which differences lie inside the CIs, the seeds per
   arm a t-test would need to detect each measured difference, the alpha and entropy of each arm),
-  ``aggregates.json``, ``returns.png`` (mean return with 95% CI bands), ``points.png`` (points per update
-  and base level over training: the paper's Fig. 6 analogue), ``diagnostics.png`` (alpha and entropy
-  over training), ``wall.png`` (wall clock per arm), ``profiles.png`` (performance profiles).
+  ``aggregates.json``, ``returns.png`` (mean return with 95% CI bands, each arm on its own frames),
+  ``points.png`` (points per update and base level over training: the paper's Fig. 6 analogue),
+  ``diagnostics.png`` (alpha and entropy over training), ``wall.png`` (wall clock per arm),
+  ``profiles.png`` (performance profiles).
 
 ``resume`` prints one shell command per run of a sweep that has not reached its frames: the job's own
 launch command (its Hydra overrides) with ``hydra.run.dir=<its run dir>``, which continues a run from its

@@ -284,9 +284,12 @@ def _run(
     cells=16,
     base_level="adaptive",
     checkpoint=True,
+    algo=None,
+    points=True,
 ) -> Path:
     """A run dir as the online script leaves it: config.yaml, a real checkpoint (RunState counters) and
-    the CSV logs the study reads."""
+    the CSV logs the study reads. ``algo``: the run's ``algo`` node (``None``: none, as the records written
+    before the algo group); ``points``: whether it logged the sampler's points (the SAC family does)."""
     import torch
 
     from torchrl_atq.recipes.checkpoint import Checkpointer
@@ -302,8 +305,11 @@ def _run(
         "network": {"num_cells": cells},
         "eval": {"interval_frames": 200},
     }
+    if algo is not None:
+        cfg["algo"] = algo
     (run / "config.yaml").write_text(yaml.safe_dump(cfg))
-    (run / "logs" / "scalars" / "train_cum_points.csv").write_text(f"{frames},{20.0 * frames}\n")
+    if points:
+        (run / "logs" / "scalars" / "train_cum_points.csv").write_text(f"{frames},{20.0 * frames}\n")
     (run / "logs" / "scalars" / "train_updates.csv").write_text(f"{frames},{float(frames)}\n")
     if checkpoint:
         state = RunState(unit="frames")
@@ -354,7 +360,9 @@ def test_refuses_mixed_envs_duplicate_seeds_and_unmatched_arms(study, tmp_path):
         study.check_runs(_load(study, sac, atq, _run(tmp_path, "hc", env="HalfCheetah-v5", seed=1)))
     with pytest.raises(SystemExit, match="arm 'atq' has several runs with the same seed: \\{0:"):
         study.check_runs(_load(study, sac, atq, _run(tmp_path, "atq0_again")))
-    with pytest.raises(SystemExit, match="differ in more than the estimator \\(network.num_cells: 16 vs 64\\)"):
+    with pytest.raises(
+        SystemExit, match="differ in more than the algorithm and the estimator \\(network.num_cells: 16 vs 64"
+    ):
         study.check_runs(_load(study, sac, atq, _run(tmp_path, "big", seed=1, cells=64)))
     with pytest.raises(SystemExit, match="evaluated at different frames"):
         study.check_runs(_load(study, sac, atq, _run(tmp_path, "evals", seed=1, evals=(100, 400))))
@@ -454,3 +462,110 @@ def test_matched_qmc_arm_from_a_second_sweep_is_accepted(study, tmp_path):
         cfg["study"] = {"qmc_base_level": level, "base_level_of": {"qmc": level}}
         (run / "config.yaml").write_text(yaml.safe_dump(cfg))
     assert sorted(study.check_runs(_load(study, sac, atq, qmc))) == ["atq", "qmc8", "sac"]
+
+
+# ---------------------------------------------------------------------------------------- algorithms
+#: fake runs of the online recipe's other algorithms: their ``algo`` nodes (PPO on 128-frame batches, so a
+#: 400-frame run ends at 384 and is evaluated at its batch ends, not on the off-policy arms' 200-frame grid)
+TD3 = {"name": "td3", "exploration_noise": 0.1, "policy_noise": 0.2, "noise_clip": 0.5}
+PPO = {"name": "ppo", "frames_per_batch": 128, "num_cells": 64}
+PPO_EVALS = (128, 256, 384)
+
+
+def _arms(tmp_path, seeds=(0, 1)):
+    """sac, atq (records without an algo node, as the committed ones), td3 and ppo (no sampler, no points)."""
+    runs = []
+    for seed in seeds:
+        runs += [
+            _run(tmp_path, f"sac{seed}", kind="sac", base_level=0, seed=seed),
+            _run(tmp_path, f"atq{seed}", seed=seed, algo={"name": "sac"}),
+            _run(tmp_path, f"td3{seed}", kind="sac", base_level=0, seed=seed, algo=TD3, points=False),
+            _run(
+                tmp_path,
+                f"ppo{seed}",
+                kind="sac",
+                base_level=0,
+                seed=seed,
+                algo=PPO,
+                points=False,
+                frames=384,
+                evals=PPO_EVALS,
+            ),
+        ]
+    return runs
+
+
+def test_the_algorithm_is_part_of_the_arm_and_ppo_has_its_own_grid(study, tmp_path):
+    _arms(tmp_path / "runs")
+    out = tmp_path / "out"
+    agg = study.aggregate([tmp_path / "runs"], out, reps=200, seed=0)
+    assert list(agg["arms"]) == ["sac", "atq", "td3", "ppo"]
+    assert set(agg["improvement"]) == {"atq>sac", "atq>td3", "atq>ppo"}  # P(ATQ > X) for every other arm
+    for v in agg["improvement"].values():
+        assert 0.0 <= v["final_eval_return"]["p"] <= 1.0
+    rows = _rows(out / "cpu_study.csv")
+    assert list(rows[0]) == list(study.COLUMNS) and study.COLUMNS[1] == "algo"
+    by = {(r["arm"], r["seed"]): r for r in rows}
+    assert {a: by[(a, "0")]["algo"] for a in ("sac", "atq", "td3", "ppo")} == {
+        "sac": "sac",
+        "atq": "sac",
+        "td3": "td3",
+        "ppo": "ppo",
+    }
+    assert by[("atq", "0")]["mean_points_per_update"] == "20.0"
+    assert by[("td3", "0")]["mean_points_per_update"] == by[("ppo", "1")]["mean_points_per_update"] == ""
+    # PPO on its own frames: the last whole batch is its end, its final return and its AUC's span
+    ppo = by[("ppo", "1")]
+    assert int(ppo["frames"]) == 384 and int(ppo["num_evals"]) == 3
+    assert float(ppo["final_eval_return"]) == 385.0  # the fake returns are frames + seed
+    assert float(ppo["auc_eval_return"]) == pytest.approx(256.0 + 1)  # the mean return over 128..384
+    assert agg["curves"]["ppo"]["frames"] == list(PPO_EVALS) and len(agg["curves"]["ppo"]["mean"]) == 3
+    assert agg["curves"]["td3"]["frames"] == agg["curves"]["frames"] == [200, 400]
+    text = (out / "cpu_study_Hopper_v5" / "summary.md").read_text()
+    assert "P(atq > td3)" in text and "P(atq > ppo)" in text
+    assert "ppo at 384" in text and "sac at 400" in text  # the final return's frames, per arm
+    assert "| ppo | 0, 1 | 384 |" in text and "| n/a |" in text
+
+
+def test_an_algo_sac_run_without_points_is_refused_others_not(study, tmp_path):
+    with pytest.raises(SystemExit, match="algo=sac\\) logged no train/cum_points"):
+        study.load_run(_run(tmp_path, "sac_nopoints", kind="sac", base_level=0, algo={"name": "sac"}, points=False))
+    with pytest.raises(SystemExit, match="algo=sac\\) logged no train/cum_points"):
+        study.load_run(_run(tmp_path, "old_nopoints", kind="sac", base_level=0, points=False))  # no algo node: SAC
+    run = study.load_run(_run(tmp_path, "td3", kind="sac", base_level=0, algo=TD3, points=False))
+    assert run["arm"] == "td3" and run["algo"] == "td3" and run["mean_points_per_update"] is None
+    with pytest.raises(SystemExit, match="algo.name='nope' is not an algorithm of the online recipe \\(accepted: sac,"):
+        study.load_run(_run(tmp_path, "nope", kind="sac", base_level=0, algo={"name": "nope"}, points=False))
+    with pytest.raises(SystemExit, match="latest checkpoint is at 256 of collector.total_frames=400 \\(its last whole"):
+        study.load_run(_run(tmp_path, "ppo_short", kind="sac", base_level=0, algo=PPO, points=False, frames=256))
+
+
+def test_arms_of_other_algorithms_still_share_every_other_setting(study, tmp_path):
+    runs = _arms(tmp_path / "runs", seeds=(0,))
+    base = _load(study, *runs)
+    big = _run(tmp_path, "td3_big", kind="sac", base_level=0, seed=1, algo=TD3, points=False, cells=64)
+    with pytest.raises(
+        SystemExit, match="differ in more than the algorithm and the estimator \\(network.num_cells: 16 vs 64"
+    ):
+        study.check_runs(base + _load(study, big))
+    noisy = _run(
+        tmp_path, "td3_noisy", kind="sac", base_level=0, seed=1, points=False, algo={**TD3, "exploration_noise": 0.2}
+    )
+    with pytest.raises(SystemExit, match="runs of arm 'td3' differ in algo.exploration_noise"):
+        study.check_runs(base + _load(study, noisy))
+    late = _run(tmp_path, "td3_late", kind="sac", base_level=0, seed=1, algo=TD3, points=False, evals=(100, 400))
+    with pytest.raises(SystemExit, match="arm 'td3'\\) were evaluated at different frames"):
+        study.check_runs(base + _load(study, late))
+
+
+def test_two_ppo_runs_on_different_grids_are_refused(study, tmp_path):
+    runs = _arms(tmp_path / "runs", seeds=(0,))
+    other = _run(
+        tmp_path, "ppo_other", kind="sac", base_level=0, seed=1, algo=PPO, points=False, frames=384, evals=(256, 384)
+    )
+    with pytest.raises(SystemExit, match="ppo1?.* and .*ppo_other \\(arm 'ppo'\\) were evaluated at different frames"):
+        study.check_runs(_load(study, *runs, other))
+    # an off-policy arm on another grid than the other off-policy arms is still refused
+    td3 = _run(tmp_path, "td3_grid", kind="sac", base_level=0, seed=0, algo=TD3, points=False, evals=(100, 400))
+    with pytest.raises(SystemExit, match="the off-policy arms share their evaluation frames"):
+        study.check_runs(_load(study, *[r for r in runs if "td3" not in r.name], td3))

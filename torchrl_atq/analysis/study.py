@@ -1,4 +1,5 @@
-"""The CPU-scale evidence study: SAC vs ATQ vs matched plain QMC, read from its run directories.
+"""The CPU-scale evidence study: SAC vs ATQ vs matched plain QMC (and the online recipe's other
+algorithms: TD3, DDPG, PPO, RPO), read from its run directories.
 
 What ``python sota_scripts/study.py`` does (its docstring has the commands): :func:`aggregate` reads
 finished runs (:func:`load_run`), checks that they form a study (:func:`check_runs`), computes the
@@ -7,7 +8,28 @@ performance profiles, curves; :func:`power_table`: the seeds a t-test would need
 ``summary.md``, ``aggregates.json`` and the figures; :func:`save_records` copies a finished run's small
 files for git; :func:`resume_commands` prints what finishes a stopped sweep.
 
-An arm is the estimator (prefixed by the loss for ``loss=crossq|tqc`` runs: :func:`arm_label`).
+An arm is the algorithm and the estimator (:func:`arm_label`): for ``algo=sac`` (a record without an
+``algo`` key is one) the estimator's label (``sac``, ``atq``, ``qmc16``; prefixed by the loss for
+``loss=crossq|tqc`` runs: ``crossq-atq``), else the algorithm's label in the online registry
+(:data:`~torchrl_atq.recipes.algorithms.ONLINE_ALGORITHMS`: ``td3``, ``ddpg``, ``ppo``, ``rpo``). Arms may
+differ only in the ``algo`` and ``estimator`` keys; every other setting (networks, batch, learning rates,
+frames, the evaluation schedule's settings) is the same for all runs, and the runs of one arm share every
+setting and their evaluation frames. The off-policy arms are evaluated at the same frames; an on-policy
+arm (PPO, RPO: :attr:`~torchrl_atq.recipes.algorithms.Algorithm.on_policy`) trains on whole batches of
+``algo.frames_per_batch`` frames and is evaluated at the first batch end at least
+``eval.interval_frames`` after its last evaluation, so it has its own evaluation frames (2048-frame
+batches over 50k frames and a 5k interval: 6144, 12288, ..., 49152) and ends at the last whole batch
+(49,152 frames).
+
+How arms on different grids compare: the AUC of a run is the trapezoid over its own evaluation frames
+divided by their span, i.e. its mean evaluation return over training (:func:`eval_curve`). That is
+defined for any grid, so the AUCs of arms on different grids are compared as they are, without
+interpolating one onto the other. The final return is the run's last evaluation: for PPO / RPO the one
+at the end of their last whole batch (49,152 of 50k frames; ``summary.md`` says so where the arms' last
+evaluations differ). The mean curves and their CIs are per arm, on its own frames, and ``returns.png``
+plots each arm on its own frames. The points per actor update are the SAC family's (its sampler's
+``train/cum_points``): an arm without a sampler (TD3, DDPG, PPO, RPO) has ``None`` there (an empty CSV
+cell, ``n/a`` in the summary), while an ``algo=sac`` run that did not log them is refused.
 
 Examples:
     >>> _arm({"kind": "qmc", "base_level": 5}), _arm({"kind": "atq", "base_level": "adaptive"})
@@ -56,6 +78,7 @@ __all__ = [
 #: the columns of cpu_study.csv, in order
 COLUMNS = (
     "env",
+    "algo",
     "loss",
     "estimator",
     "arm",
@@ -73,9 +96,11 @@ COLUMNS = (
     "base_level",
     "run_dir",
 )
-#: config keys that may differ between the arms of one study: the arm itself (``estimator``) and
-#: the bookkeeping (:data:`~torchrl_atq.analysis.runs.BOOKKEEPING_KEYS`)
-STUDY_FREE_KEYS = ("estimator", *BOOKKEEPING_KEYS)
+#: config keys that may differ between the arms of one study: the arm itself (``algo`` and ``estimator``)
+#: and the bookkeeping (:data:`~torchrl_atq.analysis.runs.BOOKKEEPING_KEYS`)
+STUDY_FREE_KEYS = ("algo", "estimator", *BOOKKEEPING_KEYS)
+#: the keys of an arm: runs of one arm share them (and every other setting)
+ARM_KEYS = ("algo", "estimator")
 ONLINE_SCRIPT = "sota_scripts/atq_sac_online.py"
 OFFLINE_SCRIPT = "sota_scripts/atq_sac_offline.py"
 
@@ -116,16 +141,50 @@ def _arm(est: dict) -> str:
     return f"{kind}-b{b}"
 
 
-def arm_label(loss: str, est: dict) -> str:
-    """The arm of a run: the estimator's label (:func:`_arm`) for SAC runs, prefixed by the loss for the
-    rest of the SAC family (``loss=crossq``: ``crossq`` for its one-sample actor term, ``crossq-atq``).
+def online_algorithm(name: str, run=None):
+    """The online registry's :class:`~torchrl_atq.recipes.algorithms.Algorithm` named ``name`` (a run's
+    ``algo.name``); refuses a name this code does not register, naming the run and the accepted ones.
+
+    Examples:
+        >>> online_algorithm("td3").on_policy, online_algorithm("sac").accepts_estimator
+        (False, True)
+    """
+    from torchrl_atq.recipes.algorithms import ONLINE_ALGORITHMS
+
+    if name not in ONLINE_ALGORITHMS:
+        where = f"run {str(run)!r}: " if run is not None else ""
+        raise StudyError(
+            f"{where}algo.name={name!r} is not an algorithm of the online recipe "
+            f"(accepted: {', '.join(ONLINE_ALGORITHMS)}); the study reads runs of {ONLINE_SCRIPT}."
+        )
+    return ONLINE_ALGORITHMS[name]
+
+
+def algo_name(cfg: dict) -> str:
+    """A run config's ``algo.name``; ``sac`` for a record written before the ``algo`` group existed.
+
+    Examples:
+        >>> algo_name({"algo": {"name": "td3"}}), algo_name({"estimator": {"kind": "atq"}})
+        ('td3', 'sac')
+    """
+    return str((cfg.get("algo") or {}).get("name", "sac"))
+
+
+def arm_label(loss: str, est: dict, algo: str = "sac") -> str:
+    """The arm of a run: for ``algo=sac`` the estimator's label (:func:`_arm`), prefixed by the loss for
+    the rest of the SAC family (``loss=crossq``: ``crossq`` for its one-sample actor term, ``crossq-atq``);
+    for another online algorithm its registry label (``td3``, ``ddpg``, ``ppo``, ``rpo``).
 
     Examples:
         >>> arm_label("sac", {"kind": "atq", "base_level": "adaptive"}), arm_label("crossq", {"kind": "sac"})
         ('atq', 'crossq')
         >>> arm_label("crossq", {"kind": "atq", "base_level": "adaptive"})
         'crossq-atq'
+        >>> arm_label("sac", {"kind": "sac", "base_level": 0}, algo="td3")
+        'td3'
     """
+    if algo != "sac":
+        return online_algorithm(algo).label(str(est.get("kind", "sac")))
     if loss == "sac":
         return _arm(est)
     return loss if est.get("kind") == "sac" else f"{loss}-{_arm(est)}"
@@ -143,15 +202,24 @@ RECORD_FILES = ("config.yaml", "summary.json", "evaluations.jsonl", ".hydra/over
 
 def run_length(record: dict) -> tuple[str, int, str]:
     """``(unit, total, script)`` of a run (``record`` is :func:`~torchrl_atq.analysis.runs.read_run`'s):
-    an online run counts ``frames`` up to ``collector.total_frames``, an offline run ``updates`` up to
+    an online run counts ``frames`` up to ``collector.total_frames`` (an on-policy algorithm up to its
+    last whole batch of ``algo.frames_per_batch`` frames), an offline run ``updates`` up to
     ``optim.num_updates``.
 
     Examples:
         >>> run_length({"unit": "updates", "cfg": {"optim": {"num_updates": 500}}})
         ('updates', 500, 'sota_scripts/atq_sac_offline.py')
+        >>> run_length({"unit": "frames", "cfg": {"collector": {"total_frames": 50_000},
+        ...     "algo": {"name": "ppo", "frames_per_batch": 2048}}})
+        ('frames', 49152, 'sota_scripts/atq_sac_online.py')
     """
     if record["unit"] == "frames":
-        return "frames", int(record["cfg"]["collector"]["total_frames"]), ONLINE_SCRIPT
+        cfg = record["cfg"]
+        total = int(cfg["collector"]["total_frames"])
+        if online_algorithm(algo_name(cfg), record.get("dir")).on_policy:
+            batch = int(cfg["algo"]["frames_per_batch"])
+            total = total // batch * batch  # the run trains on whole batches
+        return "frames", total, ONLINE_SCRIPT
     return "updates", int(record["cfg"]["optim"]["num_updates"]), OFFLINE_SCRIPT
 
 
@@ -235,7 +303,9 @@ def load_run(run: Path) -> dict:
             f"{str(run / 'config.yaml')!r} is not an online-recipe config (no collector / "
             f"estimator / env section): the study reads runs of {ONLINE_SCRIPT}."
         )
-    total = int(cfg["collector"]["total_frames"])
+    algo = algo_name(cfg)
+    algorithm = online_algorithm(algo, run)
+    total = run_length(rec)[1]
     record = _finished_record(rec, total)
     if record is not None:  # a finished run's own record (also all that a committed copy holds)
         counters, evals = record
@@ -255,9 +325,12 @@ def load_run(run: Path) -> dict:
                 "run state of version 1 (written by an older recipe?); rerun it with this code."
             )
         if int(counters["frames"]) < total:
+            of = f"collector.total_frames={cfg['collector']['total_frames']}"
+            if total != int(cfg["collector"]["total_frames"]):
+                of += f" (its last whole batch: {total})"
             raise StudyError(
                 f"run {str(run)!r} is unfinished: its latest checkpoint is at {counters['frames']} of "
-                f"collector.total_frames={total} frames. Continue it first (python sota_scripts/study.py resume "
+                f"{of} frames. Continue it first (python sota_scripts/study.py resume "
                 f"<sweep dir> prints the command), or leave it out."
             )
         evals = [e for e in counters.get("evaluations", []) if "return" in e and "frames" in e]
@@ -273,20 +346,25 @@ def load_run(run: Path) -> dict:
     step = int(counters["frames"])
     cum, upd = scalars.get("train_cum_points", []), scalars.get("train_updates", [])
     c, u = _last_at_or_before(cum, step), _last_at_or_before(upd, step)
-    if c is None or not u:
+    if algorithm.accepts_estimator and (c is None or not u):  # the SAC family's sampler counts its points
         raise StudyError(
-            f"run {str(run)!r} logged no train/cum_points and train/updates up to frame {step} "
+            f"run {str(run)!r} (algo={algo}) logged no train/cum_points and train/updates up to frame {step} "
             "(logs/scalars/*.csv; logger.backend must be csv)."
         )
+    points = float(c) / float(u) if algorithm.accepts_estimator else None  # no sampler: no points
     est = cfg["estimator"]
     flat = rec["config"]
     loss_name = str((cfg.get("loss") or {}).get("name", "sac"))
+    arm_settings = {k: v for k, v in flat.items() if k.split(".")[0] in ARM_KEYS}
+    arm_settings.setdefault("algo.name", algo)  # a record without the algo group: SAC
     return {
         "dir": run,
         "env": str(cfg["env"]["name"]),
+        "algo": algo,
+        "on_policy": algorithm.on_policy,
         "estimator": str(est["kind"]),
         "loss": loss_name,
-        "arm": arm_label(loss_name, est),
+        "arm": arm_label(loss_name, est, algo),
         "seed": int(cfg["seed"]),
         "frames": step,
         "updates": int(counters["updates"]),
@@ -294,7 +372,7 @@ def load_run(run: Path) -> dict:
         "auc_eval_return": auc,
         "best_eval_return": float(returns.max()),
         "num_evals": len(evals),
-        "mean_points_per_update": float(c) / float(u),
+        "mean_points_per_update": points,
         "wall_s": float(counters["elapsed_s"]),
         "max_level": est.get("max_level"),
         "beta": est.get("beta"),
@@ -306,13 +384,19 @@ def load_run(run: Path) -> dict:
         "alphas": [(s, v) for s, v in scalars.get("train_alpha", []) if s <= step],
         "entropies": [(s, v) for s, v in scalars.get("train_entropy", []) if s <= step],
         "settings": settings_of(flat, STUDY_FREE_KEYS),
-        "estimator_settings": {k: v for k, v in flat.items() if k.startswith("estimator.")},
+        "arm_settings": arm_settings,
     }
 
 
+def _frames(run: dict) -> list[int]:
+    return run["eval_frames"].astype(int).tolist()
+
+
 def check_runs(runs: list[dict]) -> dict[str, list[dict]]:
-    """``{arm: runs sorted by seed}``; refuses mixed envs, duplicate seeds, arms that differ in more
-    than the estimator, an arm whose runs differ in estimator settings, and fewer than two arms."""
+    """``{arm: runs sorted by seed}``; refuses mixed envs, duplicate seeds, runs that differ in more than
+    the algorithm and the estimator, an arm whose runs differ in any setting or in their evaluation
+    frames, off-policy arms evaluated at different frames (an on-policy arm has its own: see the module
+    docstring), and fewer than two arms."""
     envs = sorted({r["env"] for r in runs})
     if len(envs) > 1:
         per = {e: [str(r["dir"]) for r in runs if r["env"] == e][:3] for e in envs}
@@ -336,13 +420,13 @@ def check_runs(runs: list[dict]) -> dict[str, list[dict]]:
         for r in members[1:]:
             diff = sorted(
                 k
-                for k in set(ref["estimator_settings"]) | set(r["estimator_settings"])
-                if ref["estimator_settings"].get(k) != r["estimator_settings"].get(k)
+                for k in set(ref["arm_settings"]) | set(r["arm_settings"])
+                if ref["arm_settings"].get(k) != r["arm_settings"].get(k)
             )
             if diff:
                 raise StudyError(
                     f"runs of arm {arm!r} differ in {', '.join(diff)}: {ref['dir']} and {r['dir']}. "
-                    "One arm is one estimator setting."
+                    "One arm is one algorithm and estimator setting."
                 )
         members.sort(key=lambda r: r["seed"])
     ref = runs[0]
@@ -353,24 +437,50 @@ def check_runs(runs: list[dict]) -> dict[str, list[dict]]:
         if diff:
             shown = ", ".join(f"{k}: {ref['settings'].get(k)!r} vs {r['settings'].get(k)!r}" for k in diff[:6])
             raise StudyError(
-                f"the runs differ in more than the estimator ({shown}{', ...' if len(diff) > 6 else ''}) "
-                f": {ref['dir']} and {r['dir']}. Every arm of the study must share networks, batch, "
-                "learning rates, frames and the evaluation schedule."
+                f"the runs differ in more than the algorithm and the estimator ({shown}"
+                f"{', ...' if len(diff) > 6 else ''}): {ref['dir']} and {r['dir']}. Every arm of the study must "
+                "share networks, batch, learning rates, frames and the evaluation schedule (an algorithm's own "
+                "settings are its algo.* keys)."
             )
-        if not np.array_equal(ref["eval_frames"], r["eval_frames"]):
+    for arm, members in arms.items():  # one arm, one evaluation grid
+        for r in members[1:]:
+            if not np.array_equal(members[0]["eval_frames"], r["eval_frames"]):
+                raise StudyError(
+                    f"{members[0]['dir']} and {r['dir']} (arm {arm!r}) were evaluated at different frames "
+                    f"({_frames(members[0])} vs {_frames(r)}): the runs of one arm share their evaluation frames."
+                )
+    off_policy = [r for r in runs if not r["on_policy"]]
+    for r in off_policy[1:]:  # the off-policy arms share one grid; an on-policy arm ends its batches on its own
+        if not np.array_equal(off_policy[0]["eval_frames"], r["eval_frames"]):
             raise StudyError(
-                f"{ref['dir']} and {r['dir']} were evaluated at different frames "
-                f"({ref['eval_frames'].astype(int).tolist()} vs {r['eval_frames'].astype(int).tolist()})."
+                f"{off_policy[0]['dir']} and {r['dir']} were evaluated at different frames "
+                f"({_frames(off_policy[0])} vs {_frames(r)}): the off-policy arms share their evaluation frames "
+                "(only an on-policy algorithm's arm, evaluated at its batch ends, has its own)."
             )
     if len(arms) < 2:
+        others = ", ".join(a for a in _online_names() if a != "sac")
         raise StudyError(
             f"only one arm ({', '.join(arms)}) in {len(runs)} runs: a comparison needs at least two "
-            "(the study's arms: sac, atq, qmc<n>)."
+            f"(the study's arms: sac, atq, qmc<n>, and the other online algorithms: {others})."
         )
-    return dict(sorted(arms.items(), key=lambda kv: (_ARM_ORDER.get(kv[1][0]["estimator"], 9), kv[0])))
+    return dict(sorted(arms.items(), key=lambda kv: _arm_order(kv[1][0])))
 
 
 _ARM_ORDER = {"sac": 0, "atq": 1, "qmc": 2}
+
+
+def _online_names() -> list[str]:
+    from torchrl_atq.recipes.algorithms import ONLINE_ALGORITHMS
+
+    return list(ONLINE_ALGORITHMS)
+
+
+def _arm_order(run: dict) -> tuple:
+    """Where a run's arm goes in tables and figures: the SAC family first (sac, atq, qmc, then the other
+    estimators), then the other algorithms in the online registry's order."""
+    names = _online_names()
+    algo = names.index(run["algo"]) if run["algo"] in names else len(names)
+    return (algo, _ARM_ORDER.get(run["estimator"], 9), run["arm"])
 
 
 # ---------------------------------------------------------------------------------------- statistics
@@ -452,14 +562,16 @@ def mean_curve_intervals(curves: dict[str, np.ndarray], reps: int, seed: int) ->
 
 def aggregates(arms: dict[str, list[dict]], reps: int, seed: int) -> dict:
     """rliable's IQM (final, AUC) with 95% CIs per arm, probabilities of improvement of ATQ (else of
-    the first arm) over every other arm, performance profiles and the per-evaluation mean curves."""
+    the first arm) over every other arm, performance profiles and the per-evaluation mean curves (each
+    arm's on its own evaluation frames)."""
     rly, _ = _import_rliable()
     out = {"reps": reps, "confidence": 0.95, "arms": {}, "improvement": {}, "profiles": {}, "curves": {}}
     for column in ("final_eval_return", "auc_eval_return"):
         for a, v in iqm_intervals({a: [r[column] for r in runs] for a, runs in arms.items()}, reps, seed).items():
             out["arms"].setdefault(a, {})[column] = v
     names = list(arms)
-    base = next((a for a in names if arms[a][0]["estimator"] == "atq"), names[0])  # atq, crossq-atq, ...
+    # atq, crossq-atq, ...: the SAC family with the ATQ actor term
+    base = next((a for a in names if arms[a][0]["estimator"] == "atq" and arms[a][0]["algo"] == "sac"), names[0])
     for column in ("final_eval_return", "auc_eval_return"):
         pairs = {
             f"{base}>{o}": ([r[column] for r in arms[base]], [r[column] for r in arms[o]]) for o in names if o != base
@@ -483,7 +595,11 @@ def aggregates(arms: dict[str, list[dict]], reps: int, seed: int) -> dict:
     curves = mean_curve_intervals(
         {a: np.array([r["eval_returns"] for r in runs]) for a, runs in arms.items()}, reps, seed
     )
-    out["curves"] = {"frames": frames.tolist(), **curves}
+    # each arm on its own evaluation frames; "frames" at the top: the first arm's (the off-policy grid)
+    out["curves"] = {
+        "frames": frames.tolist(),
+        **{a: {"frames": arms[a][0]["eval_frames"].tolist(), **c} for a, c in curves.items()},
+    }
     out["power"] = power_table(arms, base)
     out["diagnostics"] = {
         a: {key: _series_summary([r[key] for r in runs]) for key in ("alphas", "entropies")} for a, runs in arms.items()
@@ -536,6 +652,12 @@ def _series_summary(series: list[list[tuple]]) -> dict:
     }
 
 
+def _mean_points(runs: list[dict]) -> str:
+    """The arm's mean points per update for the summary, ``n/a`` for an arm without a sampler."""
+    points = [r["mean_points_per_update"] for r in runs if r["mean_points_per_update"] is not None]
+    return f"{np.mean(points):.2f}" if points else "n/a"
+
+
 def _overlap(a: dict, b: dict) -> bool:
     return a["lo"] <= b["hi"] and b["lo"] <= a["hi"]
 
@@ -549,6 +671,15 @@ def summary_markdown(env: str, arms: dict[str, list[dict]], agg: dict) -> str:
         "over training (trapezoid over the evaluations / their frame span).",
         "",
     ]
+    last = {a: int(runs[0]["eval_frames"][-1]) for a, runs in arms.items()}
+    if len(set(last.values())) > 1 or any(runs[0]["on_policy"] for runs in arms.values()):
+        at = ", ".join(f"{a} at {f}" for a, f in last.items())
+        lines += [
+            "Final eval return: each run's last evaluation, at the frames its arm ends on "
+            f"({at}); an on-policy arm trains on whole batches and ends at its last whole one. AUC over each "
+            "arm's own evaluation frames (defined for any grid: the mean return over training).",
+            "",
+        ]
     fewest = min(len(r) for r in arms.values())
     if fewest < 5:
         lines += [
@@ -566,7 +697,7 @@ def summary_markdown(env: str, arms: dict[str, list[dict]], agg: dict) -> str:
         lines.append(
             f"| {a} | {', '.join(str(r['seed']) for r in runs)} | {runs[0]['frames']} | {f['iqm']:.1f} "
             f"[{f['lo']:.1f}, {f['hi']:.1f}] | {u['iqm']:.1f} [{u['lo']:.1f}, {u['hi']:.1f}] | "
-            f"{np.mean([r['mean_points_per_update'] for r in runs]):.2f} | {np.mean([r['wall_s'] for r in runs]):.0f} |"
+            f"{_mean_points(runs)} | {np.mean([r['wall_s'] for r in runs]):.0f} |"
         )
     lines += ["", "| comparison | P(improvement), final [95% CI] | P(improvement), AUC [95% CI] |", "|---|---|---|"]
     for k, v in agg["improvement"].items():
@@ -652,9 +783,9 @@ def plot_all(env: str, arms: dict[str, list[dict]], agg: dict, out: Path) -> lis
     colors = {a: f"C{i}" for i, a in enumerate(arms)}
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    x = np.array(agg["curves"]["frames"])
-    for a in arms:
+    for a in arms:  # each arm on its own evaluation frames
         c = agg["curves"][a]
+        x = np.array(c["frames"])
         ax.plot(x, c["mean"], color=colors[a], label=f"{a} ({len(arms[a])} seeds)")
         ax.fill_between(x, c["lo"], c["hi"], color=colors[a], alpha=0.2)
     ax.set(title=f"{env}: eval return (mean, 95% CI)", xlabel="frames", ylabel="eval return")
@@ -753,22 +884,22 @@ def _slug(env: str) -> str:
 
 def write_csv(path: Path, runs: list[dict], env: str) -> int:
     """Write this env's rows into ``path``, keeping the rows of other envs already there (a file written
-    before the ``loss`` column existed: its rows are SAC's)."""
+    before the ``loss`` or ``algo`` column existed: its rows are SAC's)."""
     kept = []
     if path.is_file():
         with open(path, newline="") as f:
             reader = csv.DictReader(f)
-            if reader.fieldnames is None or not set(COLUMNS) - {"loss"} <= set(reader.fieldnames):
+            if reader.fieldnames is None or not set(COLUMNS) - {"loss", "algo"} <= set(reader.fieldnames):
                 raise StudyError(
                     f"{str(path)!r} exists but is not a study CSV (columns {reader.fieldnames}); "
                     "move it away or pass another --out."
                 )
-            kept = [{"loss": "sac", **row} for row in reader if row["env"] != env]
+            kept = [{"loss": "sac", "algo": "sac", **row} for row in reader if row["env"] != env]
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS)
         w.writeheader()
         w.writerows(kept)
-        for r in sorted(runs, key=lambda r: (_ARM_ORDER.get(r["estimator"], 9), r["arm"], r["seed"])):
+        for r in sorted(runs, key=lambda r: (*_arm_order(r), r["seed"])):
             w.writerow({c: (str(r["dir"]) if c == "run_dir" else r[c]) for c in COLUMNS})
     return len(kept) + len(runs)
 
@@ -966,15 +1097,25 @@ def resume_commands(sweep: Path, python: str = "python", apart: list | None = No
 
 def _format_subdir(subdir: str, job: dict) -> str:
     """The sweep subdir of a job that never ran, from its swept values (``${estimator.kind}`` is the
-    estimator group's choice, ``${algo.name}`` the algo group's; a key it does not sweep, e.g.
-    ``${hydra.job.num}``, becomes ``new``)."""
+    estimator group's choice, ``${algo.name}`` the algo group's, ``${hydra:runtime.choices.<group>}``
+    that group's, swept as ``<group>`` or ``+<group>``; a key it does not sweep, e.g.
+    ``${hydra.job.num}``, becomes ``new``).
+
+    Examples:
+        >>> job = {"env": "hopper", "arm": "td3", "seed": "1"}
+        >>> _format_subdir("${env}_${hydra:runtime.choices.arm}_seed${seed}", job)
+        'hopper_td3_seed1'
+    """
 
     def value(match):
         key = match.group(1)
         if key in ("estimator.kind", "algo.name"):  # a config group's choice: swept as the group
             key = key.partition(".")[0]
-        if key in job:
-            return job[key]
+        if key.startswith("hydra:runtime.choices."):
+            key = key[len("hydra:runtime.choices.") :]
+        for swept in (key, f"+{key}"):
+            if swept in job:
+                return job[swept]
         return "new"
 
     return re.sub(r"\$\{([^}]+)\}", value, subdir)
