@@ -45,7 +45,8 @@ TINY = [
     "algo.n_inner=32",
     "algo.lr=1e-3",
     "algo.warmup_steps=10",
-    "optim.batch_size=16",
+    "algo.batch_size=16",
+    "optim.batch_size=256",  # not DT's: a preset's batch leaves DT's as it is
     "eval.episodes=1",
     "eval.final_episodes=1",
     "eval.max_steps=25",
@@ -270,3 +271,23 @@ def test_target_return_default_is_a_multiple_of_the_best_episode():
     assert target_return({"target_return": 50.0, "target_return_factor": 1.2}, ds) == 50.0
     negative = _dataset([-3.0, -1.0], [0, 1])
     assert target_return({"target_return": None, "target_return_factor": 1.5}, negative) == pytest.approx(-0.5)
+
+
+def test_dt_keeps_its_own_sizes_under_the_offline_study_preset():
+    """The CPU study preset sets the recipe's batch (256) and networks (2 x 64); DT stays at TorchRL's."""
+    from torchrl_atq.recipes.baselines import algo_settings
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("offline", overrides=["experiment=cpu_offline_study_medium_replay", "algo=dt"])
+    assert cfg.optim.batch_size == 256 and cfg.network.num_cells == 64
+    settings = algo_settings(cfg)
+    assert (settings["n_embd"], settings["n_layer"], settings["n_head"], settings["context"]) == (128, 3, 1, 20)
+    assert (settings["lr"], settings["weight_decay"], settings["warmup_steps"], settings["grad_clip"]) == (
+        1e-4,
+        5e-4,
+        10_000,
+        0.25,
+    )
+    ds = _dataset([1.0] * 7, [0, 0, 0, 1, 1, 1, 1])
+    batches = ALGORITHMS["dt"].make_batches(settings, ds, batch_size=cfg.optim.batch_size, device="cpu", seed=0)
+    assert batches.sample().batch_size == torch.Size([64, 20])

@@ -18,8 +18,10 @@
 #     return sits just above the data as theirs do on D4RL's HalfCheetah files); a number sets it;
 #   - the output squashed by a tanh onto the action bounds (TorchRL's TanhDelta: the same function);
 #   - the recipe's budget (optim.num_updates; TorchRL: 55k, CORL: 100k).
-# The recipe's optim.actor_lr / critic_lr / alpha_lr / weight_decay / max_grad_norm and network.* are
-# not used: DT's are the algo.* below. No estimator: DT has no critic and no SAC actor term.
+# The recipe's optim.batch_size / actor_lr / critic_lr / alpha_lr / weight_decay / max_grad_norm and
+# network.* are not used: DT's are the algo.* below, so an experiment preset that sets those (e.g. the
+# CPU studies' batch 256 and 2 x 64 networks) leaves DT at its own sizes; optim.num_updates, eval.* and
+# the dataset are the preset's. No estimator: DT has no critic and no SAC actor term.
 defaults:
   - override /estimator: sac
 algo:
@@ -39,5 +41,4 @@ algo:
   reward_scale: 0.001        # returns-to-go x this, in training and evaluation
   target_return: null        # the evaluation's target return; null: target_return_factor x the data's best
   target_return_factor: 1.2
-optim:
-  batch_size: 64             # segments per update (TorchRL and CORL: 64)
+  batch_size: 64             # segments per update (TorchRL and CORL: 64); optim.batch_size is not used

@@ -274,13 +274,15 @@ class SegmentSampler:
 def make_batches(
     settings, dataset: OfflineDataset, *, batch_size: int, device, seed: int, max_episode_steps: int | None = None
 ) -> SegmentSampler:
-    """The run's :class:`SegmentSampler` (``algo.context`` steps, ``algo.reward_scale``), after
-    :func:`check_episodes` (a dataset without episode boundaries is refused)."""
+    """The run's :class:`SegmentSampler` (``algo.context`` steps, ``algo.reward_scale``, ``algo.batch_size``
+    segments: DT's own, which the recipe's ``optim.batch_size`` and the presets that set it do not change;
+    ``batch_size`` where the settings have none), after :func:`check_episodes` (a dataset without episode
+    boundaries is refused)."""
     check_episodes(dataset, max_episode_steps)
     return SegmentSampler(
         dataset,
         context=int(settings["context"]),
-        batch_size=batch_size,
+        batch_size=int(settings.get("batch_size") or batch_size),
         reward_scale=float(settings["reward_scale"]),
         seed=seed,
         device=device,
@@ -499,6 +501,7 @@ def make_update(settings, loss) -> DTUpdate:
 # ----------------------------------------------------------------------------- registry
 def check(settings, c) -> None:
     c.integer("algo.context", settings.get("context"), 1)
+    c.integer("algo.batch_size", settings.get("batch_size"), 1)
     for key in ("n_embd", "n_layer", "n_head", "n_inner", "n_positions"):
         c.integer(f"algo.{key}", settings.get(key), 1)
     embd, heads = settings.get("n_embd"), settings.get("n_head")
