@@ -271,3 +271,23 @@ def test_ppo_refuses_a_run_shorter_than_one_batch_and_a_batch_the_workers_do_not
     assert "algo.frames_per_batch=2048 must be a multiple of collector.num_workers" in _refusal(
         "algo=ppo", "collector.num_workers=3"
     )
+
+
+def test_a_checkpoint_written_before_the_online_recipe_had_algorithms_resumes_as_sac(tmp_path):
+    """Its manifest has no ``algo.name``: it compares as ``algo.name=sac`` and the run continues; a TD3
+    launch into its run dir is refused, naming the differing setting."""
+    from torchrl_atq.recipes.run_context import RunDirError
+
+    run_dir = tmp_path / "old"
+    script = _load_script()
+    sac = ["algo=sac", *COMMON, "collector.init_random_frames=100", "collector.frames_per_batch=50"]
+    stopped = script.train(_cfg(*sac, "collector.total_frames=100"), run_dir)
+    assert stopped["finished"] and stopped["frames"] == 100
+    for manifest in run_dir.glob("checkpoints/step_*/manifest.json"):  # as a checkpoint of before algo=
+        data = json.loads(manifest.read_text())
+        data["metadata"].pop("algo.name")
+        manifest.write_text(json.dumps(data))
+    resumed = _load_script().train(_cfg(*sac, "resume=" + str(run_dir)), run_dir)
+    assert resumed["finished"] and resumed["frames"] == 200
+    with pytest.raises(RunDirError, match="algo.name: checkpoint 'sac', this run 'td3'"):
+        _load_script().train(_cfg("algo=td3", *COMMON, *TINY["td3"]), run_dir)
