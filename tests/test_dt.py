@@ -193,6 +193,37 @@ def test_gymnasium_eval_env_drives_an_episodic_policy(num_envs):
         assert ("start", 0) in policy.log[5:] and policy.log[-2] == ("act", [0])
 
 
+def _tiny_dt_policy():
+    from torchrl.data import Bounded
+
+    from torchrl_atq.recipes.algorithms.dt import make_models
+
+    settings = {"n_embd": 8, "n_layer": 1, "n_head": 1, "n_inner": 16, "activation": "relu", "n_positions": 64}
+    torch.manual_seed(0)
+    spec = Bounded(-torch.ones(ACT), torch.ones(ACT), (ACT,))
+    actor, _ = make_models({**settings, "dropout": 0.1}, OBS, spec, None, "cpu")
+    return DTEvalPolicy(actor, context=20, target=50.0, reward_scale=0.01, obs_dim=OBS, action_dim=ACT)
+
+
+def test_side_by_side_copies_keep_their_own_context_and_episodes_are_deterministic():
+    """Copy 0's first episode of a 2-copy evaluation is the 1-copy evaluation's first episode (same seed):
+    the other copy's steps never enter its context; dropout is off, so the same episode repeats exactly."""
+    policy = _tiny_dt_policy()
+    one = GymnasiumEvalEnv("HalfCheetah-v5", seed=5, max_episode_steps=30)
+    alone = evaluate(one, policy, num_episodes=2, max_steps=30)["returns"]
+    one.set_seed(5)
+    assert evaluate(one, policy, num_episodes=2, max_steps=30)["returns"] == alone
+    one.close()
+    two = GymnasiumEvalEnv("HalfCheetah-v5", seed=5, max_episode_steps=30, num_envs=2)
+    side_by_side = evaluate(two, policy, num_episodes=3, max_steps=30)["returns"]
+    two.close()
+    assert side_by_side[0] == alone[0] and side_by_side[1] != alone[1]
+    with pytest.raises(TypeError, match="keeps a state per episode"):  # a TorchRL rollout cannot drive it
+        from torchrl_atq.recipes.envs import make_env
+
+        evaluate(make_env("HalfCheetah-v5"), policy, num_episodes=1, max_steps=3)
+
+
 # ----------------------------------------------------------------------------- refusals
 def test_a_dataset_without_episode_boundaries_is_refused_before_anything_is_written(tmp_path):
     no_ends = _write(tmp_path / "no_ends.hdf5", 1500, timeouts_every=None)  # one 1499-step episode
