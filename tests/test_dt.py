@@ -244,6 +244,16 @@ def test_a_dataset_without_episode_boundaries_is_refused_before_anything_is_writ
     check_episodes(OfflineDataset(two, "hdf5", "ok"), max_episode_steps=2)
 
 
+def test_a_missing_transformers_package_is_refused_with_the_extra(tmp_path, monkeypatch):
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "transformers" else real_find_spec(name, *a)
+    )
+    with pytest.raises(ConfigError, match=r'algo=dt needs the transformers package .* pip install -e "\.\[dt\]"'):
+        offline.train(_cfg(), tmp_path / "run")
+    assert not [name for name in RECORDS if (tmp_path / "run" / name).exists()]
+
+
 def test_estimator_atq_and_bad_settings_are_refused(tmp_path):
     with pytest.raises(ConfigError) as err:
         offline.train(_cfg("estimator=atq", "algo.n_head=3", "algo.context=400"), tmp_path / "run")

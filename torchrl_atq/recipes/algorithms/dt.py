@@ -35,6 +35,7 @@ Examples:
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from collections.abc import Mapping
 
@@ -500,6 +501,11 @@ def make_update(settings, loss) -> DTUpdate:
 
 # ----------------------------------------------------------------------------- registry
 def check(settings, c) -> None:
+    if importlib.util.find_spec("transformers") is None:
+        c.fail(
+            "algo=dt needs the transformers package (TorchRL's DTActor is a GPT-2, built from its config): "
+            'pip install -e ".[dt]".'
+        )
     c.integer("algo.context", settings.get("context"), 1)
     c.integer("algo.batch_size", settings.get("batch_size"), 1)
     for key in ("n_embd", "n_layer", "n_head", "n_inner", "n_positions"):
