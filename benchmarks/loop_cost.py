@@ -15,15 +15,19 @@ target with the entropy term, tanh-Gaussian actor, learned alpha with target ent
 alpha lr 1e-3, gamma 0.99).
 
 Arms: ``plain`` (plain SAC), ``sac`` (the recipe, estimator=sac), ``atq_b1`` (the recipe, ATQ with the
-base level fixed at b=1 of M=5: 8.25 evaluated points per update on average), ``qmc32`` (the recipe,
-plain QMC with 32 points). Printed: seconds per 1000 frames by phase for each arm, the ratios to the plain
-loop and to the recipe's SAC, per-step and per-update costs; written: ``--out``/loop_cost.csv (one row
-per arm and phase). Every arm runs ``--rounds`` times, the arms interleaved round by round, and the
-medians are reported: on a shared 2-core VM one run's times can drift by 30% within minutes.
+base level fixed at b=1 of M=5: 8.25 evaluated points per update on average), ``qmc32`` (the recipe, plain
+QMC with 32 points), ``td3`` and ``ddpg`` (the recipe, ``algo=td3`` / ``algo=ddpg``: the same loop,
+networks, batch, random frames and evaluation as the SAC arm; their own losses, exploration noise and, for
+TD3, the actor and targets every 2nd update; the goal: at most SAC's time per frame). Printed: seconds per
+1000 frames by phase for each arm, the ratios to the plain loop and to the recipe's SAC, per-step and
+per-update costs; written: ``--out``/loop_cost.csv (one row per arm and phase). Every arm runs
+``--rounds`` times, the arms interleaved round by round, and the medians are reported: on a shared 2-core
+VM one run's times can drift by 30% within minutes.
 Goals are printed as measured, never asserted.
 
     python benchmarks/loop_cost.py --out benchmarks/results/loop_cost            # ~15 min on the AMD EPYC (2 rounds)
     python benchmarks/loop_cost.py --arms plain sac --frames 15000 --profile sac  # + a cProfile of the recipe
+    python benchmarks/loop_cost.py --arms sac td3 ddpg                            # TD3 and DDPG against SAC
 """
 
 from __future__ import annotations
@@ -66,6 +70,9 @@ RECIPE_ARMS = {
     "atq_b1": ["estimator=atq", "estimator.base_level=1"],
     "atq_b1_compiled": ["estimator=atq", "estimator.base_level=1", "compile.compile=true"],
     "qmc32": ["estimator=qmc", "estimator.base_level=5"],
+    # the online registry's off-policy algorithms at the SAC arm's sizes (the preset's networks, batch, frames)
+    "td3": ["algo=td3"],
+    "ddpg": ["algo=ddpg"],
 }
 
 
@@ -478,11 +485,12 @@ def report(results: list[dict], out: Path | None, eval_envs: int = 1, collector_
         per_update = _per_update_ms(r)
         per_sample = 1000 * s["replay_sample"] / max(c["replay_sample"], 1)
         per_step = 1000 * s["collection"] / max(r["frames"], 1)
+        points = r["mean_points_per_update"]  # None: an algorithm without the ATQ sampler (td3, ddpg)
         print(
             f"  {r['arm']:>15}: update {per_update:.2f} ms, first {c['first_updates']} updates "
             f"{s['first_updates']:.1f} s, "
             f"replay sample {per_sample:.3f} ms, collection {per_step:.3f} ms/frame, points/update "
-            f"{r['mean_points_per_update']:.2f}, total {r['total_s']:.1f} s (compile excluded "
+            f"{'n/a' if points is None else f'{points:.2f}'}, total {r['total_s']:.1f} s (compile excluded "
             f"{_steady_total(r):.1f} s), best eval {r['final_eval']:.1f}"
         )
         for key, value in (("ms_per_update", per_update), ("ms_per_sample", per_sample), ("ms_per_frame", per_step)):
@@ -509,7 +517,7 @@ def report(results: list[dict], out: Path | None, eval_envs: int = 1, collector_
                     if p["seconds"][phase] > 0:
                         print(f"    {phase}: {s['seconds'][phase] / p['seconds'][phase]:.2f}x")
     for base_arm, pairs in (
-        ("sac", (("atq_b1", 1.2), ("qmc32", 1.8), ("sac_compiled", None))),
+        ("sac", (("atq_b1", 1.2), ("qmc32", 1.8), ("sac_compiled", None), ("td3", 1.0), ("ddpg", 1.0))),
         ("sac_compiled", (("atq_b1_compiled", 1.2),)),
         ("atq_b1", (("atq_b1_compiled", None),)),
     ):
@@ -525,7 +533,13 @@ def report(results: list[dict], out: Path | None, eval_envs: int = 1, collector_
                     {"arm": arm, "phase": f"update_vs_{base_arm}", "seconds": None, "s_per_1k_frames": round(ratio, 4)}
                 )
                 total = by_arm[arm]["total_s"] / by_arm[base_arm]["total_s"]
-                print(f"  whole job, {arm} / recipe {base_arm}: {total:.2f}x")
+                per_frame = arm in ("td3", "ddpg")  # at the same frames: the time per frame's ratio
+                text = " (time per frame; goal <= 1.0x)" if per_frame else ""
+                print(f"  whole job, {arm} / recipe {base_arm}: {total:.2f}x{text}")
+                if per_frame:
+                    rows.append(
+                        {"arm": arm, "phase": f"job_vs_{base_arm}", "seconds": None, "s_per_1k_frames": round(total, 4)}
+                    )
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         path = out / "loop_cost.csv"

@@ -569,3 +569,82 @@ def test_two_ppo_runs_on_different_grids_are_refused(study, tmp_path):
     td3 = _run(tmp_path, "td3_grid", kind="sac", base_level=0, seed=0, algo=TD3, points=False, evals=(100, 400))
     with pytest.raises(SystemExit, match="the off-policy arms share their evaluation frames"):
         study.check_runs(_load(study, *[r for r in runs if "td3" not in r.name], td3))
+
+
+# ---------------------------------------------------------------------------------------- fig2
+#: experiment=fig2's arms (conf/arm/*.yaml): the (algo.name, estimator.kind) pair each one is
+FIG2_ARMS = {
+    "sac": ("sac", "sac"),
+    "atq": ("sac", "atq"),
+    "td3": ("td3", "sac"),
+    "ddpg": ("ddpg", "sac"),
+    "ppo": ("ppo", "sac"),
+    "rpo": ("rpo", "sac"),
+}
+FIG2_ENVS = ("hopper", "halfcheetah", "ant", "walker2d", "humanoidstandup", "humanoid")
+
+
+def test_fig2_sweeps_six_arms_of_algo_and_estimator_on_six_tasks_and_three_seeds():
+    """The paper-scale grid as Hydra's basic sweeper expands it: 6 tasks x 6 arms x 3 seeds = 108 jobs,
+    each arm its (algo, estimator) pair, every job a config the online recipe accepts, at 1M frames."""
+    from hydra import compose, initialize_config_dir
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from torchrl_atq.recipes.config import check_online_config
+
+    assert sorted(p.stem for p in (ROOT / "conf" / "arm").glob("*.yaml")) == sorted(FIG2_ARMS)
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        fig2 = compose("online", overrides=["experiment=fig2"], return_hydra_config=True)
+        params = {k: str(v) for k, v in fig2.hydra.sweeper.params.items()}
+        assert "estimator" not in params and "algo" not in params  # the arm is the pair, not a product
+        parsed = OverridesParser.create().parse_overrides([f"{k}={v}" for k, v in params.items()])
+        jobs = [
+            dict(o.split("=", 1) for o in job) for batch in BasicSweeper.split_arguments(parsed, None) for job in batch
+        ]
+        assert len(jobs) == 108 and len({tuple(sorted(j.items())) for j in jobs}) == 108
+        assert {j["env"] for j in jobs} == set(FIG2_ENVS) and {j["seed"] for j in jobs} == {"0", "1", "2"}
+        assert {j["arm"] for j in jobs} == set(FIG2_ARMS)
+        assert "${hydra:runtime.choices.arm}" in _unresolved_subdir(fig2)
+        for arm, (algo, kind) in FIG2_ARMS.items():
+            for env in ("hopper", "humanoid"):
+                cfg = compose("online", overrides=["experiment=fig2", f"arm={arm}", f"env={env}"])
+                assert (cfg.algo.name, cfg.estimator.kind) == (algo, kind), arm
+                assert cfg.collector.total_frames == 1_000_000 and cfg.estimator.max_level == 10
+                check_online_config(cfg)  # the recipe starts it
+        # outside the preset, one arm is +arm=<name>: the same pair
+        td3 = compose("online", overrides=["+arm=td3"])
+        assert (td3.algo.name, td3.estimator.kind) == ("td3", "sac")
+    # study.py resume names a never-started job's run dir as the sweep would
+    assert study_lib._format_subdir(str(_unresolved_subdir(fig2)), jobs[0]) == (
+        f"{jobs[0]['env']}_{jobs[0]['arm']}_seed{jobs[0]['seed']}"
+    )
+
+
+def _unresolved_subdir(cfg) -> str:
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(cfg.hydra.sweep, resolve=False)["subdir"]
+
+
+def test_resume_of_a_fig2_sweep_lists_only_the_job_never_started_under_its_sweep_dir(study, tmp_path):
+    """A sweep of two fig2 arms (the multirun.yaml Hydra writes, shortened), one finished: ``resume``
+    gives the other one only, in the dir the sweep would have given it. Hydra writes the finished run's
+    ``progress_bar=false`` as ``progress_bar=False``: still the same job."""
+    sweep = tmp_path / "fig2"
+    run = _run(sweep, "hopper_sac_seed0", kind="sac", base_level=0, algo={"name": "sac"}, checkpoint=False)
+    (run / "summary.json").write_text(json.dumps({"finished": True, "frames": 400, "updates": 400, "elapsed_s": 1.0}))
+    (run / "evaluations.jsonl").write_text("".join(json.dumps({"return": 1.0, "frames": f}) + "\n" for f in (200, 400)))
+    (run / ".hydra").mkdir()
+    fixed = ["experiment=fig2", "env=hopper", "seed=0"]
+    (run / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump([*fixed, "arm=sac", "progress_bar=False"]))
+    hydra = {
+        "overrides": {"task": [*fixed, "arm=sac,td3", "progress_bar=false"]},
+        "sweeper": {"params": {"env": "hopper,halfcheetah", "arm": "sac,atq", "seed": "0,1,2"}},
+        "sweep": {"subdir": "${hydra:runtime.choices.env}_${hydra:runtime.choices.arm}_seed${seed}"},
+        "job": {"name": "atq_sac_online"},
+    }
+    (sweep / "multirun.yaml").write_text(yaml.safe_dump({"hydra": hydra}))
+    (command,) = study.resume_commands(sweep)
+    assert "arm=td3" in command and "progress_bar=false" in command
+    assert command.endswith(f"hydra.run.dir={sweep / 'hopper_td3_seed0'}")

@@ -1034,7 +1034,21 @@ def _sweep_script(sweep: Path) -> str:
 
 
 def _override_key(overrides) -> str:
-    return json.dumps({o.partition("=")[0]: o.partition("=")[2] for o in overrides}, sort_keys=True)
+    """The overrides as a comparable key: their values as Hydra parses them, so a job's
+    ``progress_bar=false`` (the command line) and its run's ``progress_bar=False`` (how the sweeper
+    wrote it) are one job."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    parser = OverridesParser.create()
+
+    def value(override: str):
+        try:
+            return repr(parser.parse_override(override).value())
+        except HydraException:
+            return override.partition("=")[2]
+
+    return json.dumps({o.partition("=")[0]: value(o) for o in overrides}, sort_keys=True)
 
 
 def resume_commands(sweep: Path, python: str = "python", apart: list | None = None) -> list[str]:
@@ -1090,7 +1104,8 @@ def resume_commands(sweep: Path, python: str = "python", apart: list | None = No
         overrides = fixed + [f"{k}={v}" for k, v in job.items()]
         if _override_key(overrides) in seen:
             continue
-        run_dir = sweep / _format_subdir(subdir, job)  # the dir Hydra's sweep would have given the job
+        values = {**dict(o.partition("=")[::2] for o in fixed), **job}  # a fixed group choice names the dir too
+        run_dir = sweep / _format_subdir(subdir, values)  # the dir Hydra's sweep would have given the job
         commands.append(" ".join([python, script, *map(shlex.quote, overrides + [f"hydra.run.dir={run_dir}"])]))
     return commands
 
