@@ -654,7 +654,7 @@ def test_figure_presets_sweep_the_paper_grid():
         fig4c = compose("online", overrides=["experiment=fig4c_atq_vs_qmc"], return_hydra_config=True)
     params = fig2.hydra.sweeper.params
     assert params.env.split(",") == ["hopper", "halfcheetah", "ant", "walker2d", "humanoidstandup", "humanoid"]
-    assert params.estimator == "atq,sac" and params.seed == "0,1,2"
+    assert params.arm.split(",") == ["sac", "atq", "td3", "ddpg", "ppo", "rpo"] and params.seed == "0,1,2"
     assert fig4c.hydra.sweeper.params.estimator == "atq,qmc" and fig4c.env.name == "HalfCheetah-v5"
     qmc = make_cfg(["experiment=fig4c_atq_vs_qmc", "estimator=qmc"])
     assert 2**qmc.estimator.base_level == 256 and qmc.estimator.max_level == 10  # the paper's plain QMC

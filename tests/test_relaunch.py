@@ -461,7 +461,7 @@ def test_submitit_jobs_stopped_by_the_scheduler_are_requeued_and_finish(tmp_path
 @pytest.mark.parametrize(
     "script, preset, extra, jobs, timeout_min",
     [
-        (ONLINE, "fig2", [], 36, 720),
+        (ONLINE, "fig2", [], 108, 720),
         (OFFLINE, "data_fraction", ["hydra.launcher.timeout_min=1440"], 18, 1440),
     ],
     ids=["online fig2", "offline data_fraction"],
@@ -493,7 +493,7 @@ def test_the_cluster_guide_commands_submit_one_slurm_array_with_the_requeue_sett
         for line in record.read_text().splitlines()
         if line.startswith("#SBATCH ")
     }
-    assert flags["--array"] == f"0-{jobs - 1}%{jobs}"  # one array, every job at once (array_parallelism 64)
+    assert flags["--array"] == f"0-{jobs - 1}%{min(jobs, 64)}"  # one array, at most 64 at once (array_parallelism)
     assert flags["--signal"] == "USR2@300"  # signal_delay_s: the warning the runs checkpoint on
     assert flags["--time"] == str(timeout_min)
     assert flags["--open-mode"] == "append"  # a requeued job's log goes on after the first attempt's
