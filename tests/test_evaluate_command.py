@@ -23,6 +23,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_atq.recipes.algorithms import ALGORITHMS as OFFLINE_ALGORITHMS
+from torchrl_atq.recipes.algorithms import ONLINE_ALGORITHMS
 from torchrl_atq.recipes.checkpoint import Checkpointer
 from torchrl_atq.recipes.config import RESUMABLE_CHANGES, ConfigError, check_online_config, key_in, resume_metadata
 from torchrl_atq.recipes.envs import env_specs, make_env
@@ -345,16 +346,17 @@ def test_refusals_say_what_is_wrong(online_run, tmp_path, capsys, monkeypatch):
     assert "No checkpoint found at" in _refused(capsys, tmp_path / "empty")
     assert "does not exist" in _refused(capsys, tmp_path / "nothing")
     # a checkpoint of an algorithm with no evaluation policy
-    run = tmp_path / "ppo_run"
+    run = tmp_path / "redq_run"
     shutil.copytree(online_run, run)
     manifest = _step(run, 200) / "manifest.json"
     data = json.loads(manifest.read_text())
-    data["metadata"]["loss.name"] = "ppo"
+    data["metadata"]["loss.name"] = "redq"
     manifest.write_text(json.dumps(data))
     err = _refused(capsys, run)
-    assert "was trained by algorithm 'ppo', which has no evaluation policy here; known: " in err
+    assert "was trained by algorithm 'redq', which has no evaluation policy here; known: " in err
     known = err.split("known: ")[1].split(" (")[0].split(", ")
-    assert sorted(known) == sorted({"sac", "crossq", "tqc", *OFFLINE_ALGORITHMS}) and "register_eval_policy" in err
+    every = {"sac", "crossq", "tqc", *OFFLINE_ALGORITHMS, *ONLINE_ALGORITHMS}
+    assert sorted(known) == sorted(every) and "register_eval_policy" in err
     # no encoder: refused before anything is loaded, naming the extra and the system library
     with monkeypatch.context() as m:
         m.setitem(sys.modules, "imageio_ffmpeg", None)

@@ -279,8 +279,10 @@ def eval_policy_loader(ckpt: RecipeCheckpoint) -> Callable[[RecipeCheckpoint, to
     algorithm = run_algorithm(ckpt)
     if algorithm in EVAL_POLICIES:
         return EVAL_POLICIES[algorithm]
-    registry = ALGORITHMS if ckpt.settings.get("recipe") == "offline" else ONLINE_ALGORITHMS
-    if algorithm in registry:
+    offline = ckpt.settings.get("recipe") == "offline"
+    registry = ALGORITHMS if offline else ONLINE_ALGORITHMS
+    # online: an algorithm of the registry by its algo.name (a SAC-family run is named by its loss)
+    if algorithm in registry and (offline or ckpt.settings.get("algo.name") == algorithm):
         return actor_policy
     known = sorted({*EVAL_POLICIES, *ALGORITHMS, *ONLINE_ALGORITHMS})
     raise CheckpointError(
