@@ -286,6 +286,7 @@ def _run(
     checkpoint=True,
     algo=None,
     points=True,
+    extra=None,
 ) -> Path:
     """A run dir as the online script leaves it: config.yaml, a real checkpoint (RunState counters) and
     the CSV logs the study reads. ``algo``: the run's ``algo`` node (``None``: none, as the records written
@@ -307,6 +308,12 @@ def _run(
     }
     if algo is not None:
         cfg["algo"] = algo
+    for key, value in (extra or {}).items():  # "section.key": value
+        section, _, name = key.rpartition(".")
+        node = cfg
+        for part in filter(None, section.split(".")):
+            node = node.setdefault(part, {})
+        node[name] = value
     (run / "config.yaml").write_text(yaml.safe_dump(cfg))
     if points:
         (run / "logs" / "scalars" / "train_cum_points.csv").write_text(f"{frames},{20.0 * frames}\n")
@@ -648,3 +655,34 @@ def test_resume_of_a_fig2_sweep_lists_only_the_job_never_started_under_its_sweep
     (command,) = study.resume_commands(sweep)
     assert "arm=td3" in command and "progress_bar=false" in command
     assert command.endswith(f"hydra.run.dir={sweep / 'hopper_td3_seed0'}")
+
+
+def test_a_new_arm_joins_records_written_before_its_settings_existed(study, tmp_path):
+    """The committed records predate keys such as eval.num_envs: a new run that holds the value those
+    records ran with is compared as equal; another value is refused naming the key."""
+    added = {  # what the recipe's config holds today for the keys the committed records lack
+        "collector.num_envs": 1,
+        "eval.num_envs": 1,
+        "eval.video": False,
+        "loss.name": "sac",
+        "loss.policy_delay": 1,
+        "optim.adam_betas": [0.9, 0.999],
+        "compile.backend": "inductor",
+        "compile.scope": "loss",
+        "restart": False,
+    }
+    old = [_run(tmp_path, "sac0", kind="sac", base_level=0), _run(tmp_path, "atq0")]
+    new = _run(tmp_path, "td3_0", kind="sac", base_level=0, algo=TD3, points=False, extra=added)
+    assert list(study.check_runs(_load(study, *old, new))) == ["sac", "atq", "td3"]
+    other = _run(
+        tmp_path,
+        "td3_1",
+        seed=1,
+        kind="sac",
+        base_level=0,
+        algo=TD3,
+        points=False,
+        extra={**added, "eval.num_envs": 5},
+    )
+    with pytest.raises(SystemExit, match="algorithm and the estimator \\(eval.num_envs: 1 vs 5\\)"):
+        study.check_runs(_load(study, *old, other))

@@ -101,6 +101,20 @@ COLUMNS = (
 STUDY_FREE_KEYS = ("algo", "estimator", *BOOKKEEPING_KEYS)
 #: the keys of an arm: runs of one arm share them (and every other setting)
 ARM_KEYS = ("algo", "estimator")
+#: settings added to the online recipe after the committed study records were written, each with the value
+#: that runs as those records did: a record without the key is compared as if it held that value, so a
+#: new arm run with these values joins the old arms, and one with another value is refused naming the key
+RECORD_DEFAULTS = {
+    "collector.num_envs": 1,
+    "eval.num_envs": 1,
+    "eval.video": False,
+    "loss.name": "sac",
+    "loss.policy_delay": 1,
+    "optim.adam_betas": [0.9, 0.999],
+    "compile.backend": "inductor",
+    "compile.scope": "loss",
+    "restart": False,
+}
 ONLINE_SCRIPT = "sota_scripts/atq_sac_online.py"
 OFFLINE_SCRIPT = "sota_scripts/atq_sac_offline.py"
 
@@ -353,7 +367,7 @@ def load_run(run: Path) -> dict:
         )
     points = float(c) / float(u) if algorithm.accepts_estimator else None  # no sampler: no points
     est = cfg["estimator"]
-    flat = rec["config"]
+    flat = {**RECORD_DEFAULTS, **rec["config"]}  # a key the record predates: the value it ran with
     loss_name = str((cfg.get("loss") or {}).get("name", "sac"))
     arm_settings = {k: v for k, v in flat.items() if k.split(".")[0] in ARM_KEYS}
     arm_settings.setdefault("algo.name", algo)  # a record without the algo group: SAC
