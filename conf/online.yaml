@@ -16,6 +16,9 @@ defaults:
   - optional experiment: null
 
 seed: 0
+# the run's name in run dirs and sweep subdirs: the estimator for the SAC family, the algorithm's name
+# otherwise (conf/algo/*.yaml set it); naming only, so a resumed run may change it
+run_label: ${estimator.kind}
 device: null          # null/auto: CUDA when available, else CPU
 num_threads: 1        # torch.set_num_threads on CPU (1 was fastest on a loaded 2-core machine); null leaves torch's default
 resume: null          # path of a checkpoint dir, a checkpoints/ dir or a run dir: continue that run
@@ -115,9 +118,9 @@ hydra:
     forward_stop_to_workers:  # joblib_local: a SIGTERM to the launcher reaches its runs
       _target_: torchrl_atq.recipes.sweep_signals.ForwardStopToWorkers
   run:
-    dir: runs/${env.name}/${estimator.kind}/seed${seed}/${now:%Y%m%d-%H%M%S}
+    dir: runs/${env.name}/${run_label}/seed${seed}/${now:%Y%m%d-%H%M%S}
   sweep:
     dir: runs/multirun/${now:%Y%m%d-%H%M%S}
-    subdir: ${env.name}_${estimator.kind}_seed${seed}_${hydra.job.num}
+    subdir: ${env.name}_${run_label}_seed${seed}_${hydra.job.num}
   job:
     chdir: false

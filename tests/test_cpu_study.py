@@ -108,7 +108,7 @@ def test_tiny_sweep_of_the_preset_aggregates_with_rliable(study, sweep, tmp_path
     assert {
         (c["estimator"]["max_level"], c["estimator"]["beta"], c["loss"]["actor_critic_dtype"]) for c in cfgs.values()
     } == {(5, 0.0007, None)}
-    shared = [{k: v for k, v in c.items() if k not in ("estimator", "seed")} for c in cfgs.values()]
+    shared = [{k: v for k, v in c.items() if k not in ("estimator", "seed", "run_label")} for c in cfgs.values()]
     assert all(s == shared[0] for s in shared)
 
     out = tmp_path / "results"
@@ -442,7 +442,7 @@ def test_presets_move_b_inside_the_returns_reached_and_match_qmc_to_atq(preset, 
         bumped = compose("online", overrides=[f"experiment={preset}", "estimator=qmc", "study.qmc_base_level=3"])
     assert bumped.estimator.base_level == 3
     assert {a: c["estimator"]["base_level"] for a, c in cfgs.items()} == {"sac": 0, "atq": "adaptive", "qmc": 4}
-    rest = [{k: v for k, v in c.items() if k != "estimator"} for c in cfgs.values()]
+    rest = [{k: v for k, v in c.items() if k not in ("estimator", "run_label")} for c in cfgs.values()]
     assert rest[0] == rest[1] == rest[2]
     c = cfgs["atq"]
     assert (

@@ -5,6 +5,7 @@
 # paper's Ornstein-Uhlenbeck noise (theta 0.15, sigma 0.2). No estimator: the actor is deterministic.
 defaults:
   - override /estimator: sac
+run_label: ddpg
 algo:
   name: ddpg
   exploration: gaussian    # gaussian | ou

@@ -15,6 +15,7 @@
 # No estimator: the actor term is PPO's clipped surrogate.
 defaults:
   - override /estimator: sac
+run_label: ppo
 algo:
   name: ppo
   frames_per_batch: 2048

@@ -14,6 +14,7 @@
 # No estimator: the actor term is PPO's clipped surrogate.
 defaults:
   - override /estimator: sac
+run_label: rpo
 algo:
   name: rpo
   frames_per_batch: 2048

@@ -7,6 +7,7 @@
 # scales it by the max action, the same on every task but Humanoid / HumanoidStandup, whose bound is 0.4).
 defaults:
   - override /estimator: sac
+run_label: td3
 algo:
   name: td3
   exploration_noise: 0.1   # std of the collection noise, in half-ranges of the action bounds

@@ -72,7 +72,7 @@ hydra:
     n_jobs: 2
   sweep:
     dir: runs/cpu_study/${env.name}/${now:%Y%m%d-%H%M%S}
-    subdir: ${estimator.kind}_seed${seed}
+    subdir: ${run_label}_seed${seed}
   sweeper:
     params:
       estimator: sac,atq,qmc

@@ -97,7 +97,7 @@ hydra:
     n_jobs: 2
   sweep:
     dir: runs/cpu_study/${env.name}/${now:%Y%m%d-%H%M%S}
-    subdir: ${estimator.kind}_seed${seed}
+    subdir: ${run_label}_seed${seed}
   sweeper:
     params:
       estimator: atq,sac,qmc   # the longest runs first, so two jobs stay busy to the end

@@ -60,6 +60,7 @@ BOOKKEEPING_KEYS = (
     "hydra",
     "replay_buffer.scratch_dir",
     "study",
+    "run_label",  # the online run's name in its run dir
 )
 #: what a resumed run may change that still makes another run: how many envs collect side by side
 RUN_CHANGING_RESUMABLE = ("collector.num_workers", "collector.num_envs")

@@ -1126,7 +1126,8 @@ def resume_commands(sweep: Path, python: str = "python", apart: list | None = No
 
 def _format_subdir(subdir: str, job: dict) -> str:
     """The sweep subdir of a job that never ran, from its swept values (``${estimator.kind}`` is the
-    estimator group's choice, ``${algo.name}`` the algo group's, ``${hydra:runtime.choices.<group>}``
+    estimator group's choice, ``${algo.name}`` the algo group's, ``${run_label}`` the algo's unless it is
+    ``sac`` (then the estimator's), ``${hydra:runtime.choices.<group>}``
     that group's, swept as ``<group>`` or ``+<group>``; a key it does not sweep, e.g.
     ``${hydra.job.num}``, becomes ``new``).
 
@@ -1134,10 +1135,15 @@ def _format_subdir(subdir: str, job: dict) -> str:
         >>> job = {"env": "hopper", "arm": "td3", "seed": "1"}
         >>> _format_subdir("${env}_${hydra:runtime.choices.arm}_seed${seed}", job)
         'hopper_td3_seed1'
+        >>> _format_subdir("${run_label}_seed${seed}", {"algo": "sac", "estimator": "qmc", "seed": "0"})
+        'qmc_seed0'
     """
 
     def value(match):
         key = match.group(1)
+        if key == "run_label":  # the online recipe's: the algorithm's name, or the SAC family's estimator
+            algo = job.get("algo", job.get("+algo"))
+            key = "estimator" if algo in (None, "sac") else "algo"
         if key in ("estimator.kind", "algo.name"):  # a config group's choice: swept as the group
             key = key.partition(".")[0]
         if key.startswith("hydra:runtime.choices."):

@@ -533,6 +533,7 @@ ONLINE_METADATA_DEFAULTS = {"algo.name": "sac"}
 RESUMABLE_CHANGES = (
     "resume",
     "restart",
+    "run_label",  # the online run's name in its run dir (naming only)
     "device",
     "num_threads",
     "progress_bar",
