@@ -111,6 +111,8 @@ def test_bad_algo_settings_are_refused_with_what_is_accepted(tmp_path):
         match="algo.name must be one of 'atq', 'sac_n', 'cql', 'iql', 'bc', 'edac', 'awac', 'td3_bc', 'dt', got 'td3'",
     ):
         offline.train(_cfg("algo.name=td3"), tmp_path)
+    with pytest.raises(ConfigError, match="algo=td3 is an algorithm of the online recipe"):
+        offline.train(_cfg("algo=td3"), tmp_path)  # its conf file composes; the check names the recipe
 
 
 @pytest.mark.parametrize(

@@ -86,6 +86,13 @@ def check_algo_config(cfg, c: Checker) -> None:
         c.fail(f"algo is missing: choose one of {', '.join(OFFLINE_ALGOS)} (algo=<name>, conf/algo/).")
         return
     if not c.choice("algo.name", algo.get("name"), OFFLINE_ALGOS):
+        from torchrl_atq.recipes.algorithms import ONLINE_ALGORITHMS
+
+        if algo.get("name") in ONLINE_ALGORITHMS:
+            c.fail(
+                f"algo={algo.name} is an algorithm of the online recipe (sota_scripts/atq_sac_online.py "
+                f"algo={algo.name}); its offline relatives here: td3_bc (TD3), sac_n (SAC)."
+            )
         return
     algorithm = get_algorithm(algo.name)
     if cfg.estimator.kind != "sac" and not algorithm.accepts_estimator:
