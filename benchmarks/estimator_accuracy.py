@@ -45,7 +45,7 @@ Run (the full study, ~5-10 min on one thread of a shared 2-core CPU)::
 
     python sota_scripts/atq_sac_online.py experiment=quickstart estimator=sac hydra.run.dir=outputs/online_quick
     python benchmarks/estimator_accuracy.py --checkpoint outputs/online_quick --out outputs/estimator_accuracy
-    python benchmarks/estimator_accuracy.py --parts toy --toy-replicates 2048 --out /tmp/acc
+    python benchmarks/estimator_accuracy.py --parts toy --toy-replicates 2048 --out outputs/acc
 """
 
 from __future__ import annotations

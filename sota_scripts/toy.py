@@ -6,7 +6,7 @@ The experiment itself (the known soft Q-function, the estimators, the outputs wr
 Run::
 
     python sota_scripts/toy.py                       # defaults of conf/toy.yaml, a few seconds
-    python sota_scripts/toy.py steps=200 lr=0.02 seeds=[0,1,2,3,4,5,6,7] out_dir=/tmp/toy
+    python sota_scripts/toy.py steps=200 lr=0.02 seeds=[0,1,2,3,4,5,6,7] out_dir=runs/toy
 """
 
 import hydra

@@ -407,7 +407,7 @@ def test_composite_actor_term_in_chunks_matches_one_call():
 # ----------------------------------------------------------------------------- private surface
 #: every private TorchRL member the shared actor term (torchrl_atq/actor_term.py, used by every ATQ
 #: loss) and torchrl_atq/loss.py still use (none has a public equivalent in torchrl 0.14.1), where it
-#: comes from, and the parameters we pass it. A TorchRL upgrade that moves one fails here with its name
+#: comes from, and the parameters passed to it. A TorchRL upgrade that moves one fails here with its name
 #: instead of deep inside a training run. The critics' vmap is read by name (``critics_vmap_attr``,
 #: checked below; tests/test_sac_family.py checks it for CrossQ, TQC and CQL).
 PRIVATE_TORCHRL_MEMBERS = {

@@ -73,7 +73,7 @@ def test_actor_gradient_agrees_with_sac_expectation(estimator):
 
     The reference is the mean of K independent single-sample SAC gradients, each component
     asymptotically N(mu, var/K). The shared-point estimator is averaged over R draws. Per
-    component, z = (mean_sac - mean_est) / sqrt(var_sac/K + var_est/R) is ~N(0, 1); we require
+    component, z = (mean_sac - mean_est) / sqrt(var_sac/K + var_est/R) is ~N(0, 1); the test requires
     max |z| below the Bonferroni bound for a family-wise level of 1e-3.
     """
     from scipy import stats
@@ -122,7 +122,7 @@ def test_two_level_actor_loss_is_weighted_sum(actor, qvalue, batch):
 
 
 def test_log_prob_matches_tanh_normal_rsample():
-    # at the same normal, our pushed-forward log-prob equals TanhNormal's own (bounds +-3)
+    # at the same normal, the sampler's pushed-forward log-prob equals TanhNormal's own (bounds +-3)
     from torchrl.modules import TanhNormal
 
     from torchrl_atq.loss import reparameterize_at

@@ -123,7 +123,7 @@ def test_large_sizes():
 
 def test_owen_rqmc_variance_beats_mc():
     # For a smooth integrand the Owen-scrambled net's variance decays like n^-3 (Owen 1997),
-    # MC's like n^-1: at n = 256 the variance ratio must be far below 1 (we ask for < 1/50).
+    # MC's like n^-1: at n = 256 the variance ratio must be far below 1 (the test asks for < 1/50).
     def f(u):
         return torch.exp(u.sum(-1))
 
@@ -191,7 +191,7 @@ def test_cuda():
 @pytest.mark.parametrize("dim", [1, 7, 1111])
 def test_none_is_torch_sobol_engine(dim):
     # scramble="none" is torch's own unscrambled Sobol' sequence: SobolEngine draws in Gray-code
-    # order (its point k is our point k ^ (k >> 1)) and stores x 2^-30, we store x 2^-30 + 2^-53.
+    # order (its point k is this library's point k ^ (k >> 1)) and stores x 2^-30, this library x 2^-30 + 2^-53.
     # Compared in float64 (SobolEngine.draw defaults to float32, which would round the digits).
     n = 256
     ours = scrambled_sobol(n, dim, scramble="none")

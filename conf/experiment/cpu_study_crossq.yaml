@@ -1,5 +1,5 @@
 # @package _global_
-# CPU-scale evidence for the SAC family (issue 17): CrossQ vs ATQ-CrossQ on HalfCheetah-v5 (the online
+# CPU-scale evidence for the SAC family: CrossQ vs ATQ-CrossQ on HalfCheetah-v5 (the online
 # study's task where its SAC arm learns steadily inside 50k frames), 3 seeds each, 50k frames:
 #   python sota_scripts/atq_sac_online.py -m experiment=cpu_study_crossq
 #   python sota_scripts/study.py aggregate runs/cpu_study_crossq/HalfCheetah-v5/<stamp> --out docs/results --csv crossq_study.csv

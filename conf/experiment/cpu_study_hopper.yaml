@@ -34,7 +34,7 @@
 # the measured mean up. The one command above uses that default. Matched to the measurement instead,
 # in two steps (the same study; study.py aggregates both sweep dirs together):
 #   python sota_scripts/atq_sac_online.py -m experiment=cpu_study_hopper estimator=sac,atq
-#   python sota_scripts/study.py aggregate runs/cpu_study/Hopper-v5/<stamp1> --out /tmp/pilot   # ATQ's mean_points_per_update
+#   python sota_scripts/study.py aggregate runs/cpu_study/Hopper-v5/<stamp1> --out runs/pilot   # ATQ's mean_points_per_update
 #   python sota_scripts/atq_sac_online.py -m experiment=cpu_study_hopper estimator=qmc study.qmc_base_level=<round(log2 mean)>
 #   python sota_scripts/study.py aggregate runs/cpu_study/Hopper-v5/<stamp1> runs/cpu_study/Hopper-v5/<stamp2> --out docs/results
 # (a finished run's summary.json also has mean_points_per_update; 0 <= level <= M = 5: 32 points is b = M). A single

@@ -69,7 +69,7 @@ STORAGES = ("tensor", "memmap")
 # Tried with hydra 1.3.8 / omegaconf 2.3.1: (1) __post_init__ does not run when Hydra composes the
 # config, only on OmegaConf.to_object(cfg), and there the first failing dataclass raises, so the
 # "every problem at once" report is lost; (2) a wrong type (optim.lr=abc) fails inside Hydra as
-# "Error merging override optim.lr=abc", before our checks and without the accepted range;
+# "Error merging override optim.lr=abc", before the recipe's checks and without the accepted range;
 # (3) omegaconf 2.3 has no Union, so estimator.base_level ('adaptive' or an int) must be Any and
 # checked here anyway; (4) the group options (env/, estimator/, dataset/, experiment/) stay YAML,
 # so each key would still be written in the YAML, in the dataclass and where it is read. The key
