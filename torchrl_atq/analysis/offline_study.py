@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from torchrl_atq.analysis.runs import BOOKKEEPING_KEYS, read_run, settings_of
+from torchrl_atq.analysis.runs import BOOKKEEPING_KEYS, read_run, record_path, settings_of
 from torchrl_atq.analysis.study import (
     OFFLINE_SCRIPT,
     StudyError,
@@ -414,7 +414,7 @@ def write_offline_csv(path: Path, runs: list[dict], dataset: str) -> int:
         w.writeheader()
         w.writerows(kept)
         for r in sorted(runs, key=lambda r: (r["fraction"], _algo_order(r["algo"]), r["algo"], r["seed"])):
-            w.writerow({c: (str(r["dir"]) if c == "run_dir" else r[c]) for c in OFFLINE_COLUMNS})
+            w.writerow({c: (record_path(r["dir"]) if c == "run_dir" else r[c]) for c in OFFLINE_COLUMNS})
     return len(kept) + len(runs)
 
 

@@ -43,6 +43,7 @@ __all__ = [
     "AnalysisError",
     "find_runs",
     "read_run",
+    "record_path",
     "settings_of",
 ]
 
@@ -72,6 +73,24 @@ PLOT_FREE_KEYS = (
     *(k for k in RESUMABLE_CHANGES if k not in RUN_CHANGING_RESUMABLE),
     "optim.num_updates",
 )
+
+
+#: the repository's root: a study CSV names the runs that lie under it relative to it
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def record_path(path) -> str:
+    """How a study CSV names a run dir: relative to the repository root when the run lies under it
+    (the committed records, a ``runs/`` folder of the checkout), else the path as given.
+
+    Examples:
+        >>> record_path(REPO_ROOT / "docs" / "results" / "runs" / "Hopper-v5" / "sweep" / "sac_seed0")
+        'docs/results/runs/Hopper-v5/sweep/sac_seed0'
+    """
+    try:
+        return Path(path).resolve().relative_to(REPO_ROOT).as_posix()
+    except ValueError:
+        return str(path)
 
 
 class AnalysisError(SystemExit):

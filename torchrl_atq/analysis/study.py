@@ -49,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from torchrl_atq.analysis.runs import BOOKKEEPING_KEYS, AnalysisError, read_run, settings_of
+from torchrl_atq.analysis.runs import BOOKKEEPING_KEYS, AnalysisError, read_run, record_path, settings_of
 from torchrl_atq.analysis.runs import find_runs as _find_run_dirs
 from torchrl_atq.recipes.relaunch import read_summary
 from torchrl_atq.recipes.run_state import SKIPPED_RUN_PARTS
@@ -914,7 +914,7 @@ def write_csv(path: Path, runs: list[dict], env: str) -> int:
         w.writeheader()
         w.writerows(kept)
         for r in sorted(runs, key=lambda r: (*_arm_order(r), r["seed"])):
-            w.writerow({c: (str(r["dir"]) if c == "run_dir" else r[c]) for c in COLUMNS})
+            w.writerow({c: (record_path(r["dir"]) if c == "run_dir" else r[c]) for c in COLUMNS})
     return len(kept) + len(runs)
 
 

@@ -143,12 +143,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/cqstudy
+    cwd: .
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/cqstudy/conf
+    - path: conf
       schema: file
       provider: main
     - path: ''

@@ -2,7 +2,7 @@ hydra:
   run:
     dir: runs/offline/${dataset.name}/${algo.name}-${estimator.kind}/frac${dataset.fraction}/seed${seed}/${now:%Y%m%d-%H%M%S}
   sweep:
-    dir: /work/runs/mr_study/frac0.5
+    dir: runs/mr_study/frac0.5
     subdir: frac${dataset.fraction}_${algo.name}_seed${seed}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
@@ -124,7 +124,7 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.sweep.dir=/work/runs/mr_study/frac0.5
+    - hydra.sweep.dir=runs/mr_study/frac0.5
     - hydra.mode=MULTIRUN
     task:
     - experiment=cpu_offline_study_medium_replay
@@ -146,12 +146,12 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /work/wt_study
+    cwd: .
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /work/wt_study/conf
+    - path: conf
       schema: file
       provider: main
     - path: ''
