@@ -77,7 +77,7 @@ loss:
   # dtype, exact; the default), bfloat16 / float16 (autocast), or auto (bfloat16 where the device runs
   # it natively, else null). Exact by default because on a trained Hopper critic bf16 added an
   # actor-gradient error 0.6-8x the 16..1024-point QMC estimator's own (fp16: 0.19-1.3x);
-  # benchmarks/precision_accuracy.py, docs/RESULTS.md.
+  # benchmarks/precision_accuracy.py, docs/results/update_cost.md.
   actor_critic_dtype: null
   # rows per chunk of that evaluation: auto (CPU: 8192 exact, 16384 bf16/fp16; one chunk elsewhere), null or an int
   actor_chunk_rows: auto

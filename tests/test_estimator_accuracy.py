@@ -234,9 +234,10 @@ def test_slopes_csv_holds_theorem_1s_rates(tmp_path):
 
     * MC (iid): -1/2.
     * two-level MC (iid, r = 1): not a power of 2^b; the slope of the exact law
-      ``MSE = var(h) 2^-b (M - b - 1.5 + 2^(1-M+b))`` (docs/RESULTS.md) fitted over the same b.
+      ``MSE = var(h) 2^-b (M - b - 1.5 + 2^(1-M+b))`` (docs/results/toy_and_estimator_accuracy.md) fitted
+      over the same b.
     * Owen-scrambled Sobol' (plain and ATQ): between the nested-scrambling rate on smooth integrands
-      of the cube, -3/2, and the -1 (+eps) that ANCHORS.md reports after the normal map."""
+      of the cube, -3/2, and the -1 (+eps) reported for it after the normal map."""
     M, groups = 9, 8
     acc.main(
         ["--out", str(tmp_path), "--parts", "toy", "--max-level", str(M), "--toy-replicates", "64",

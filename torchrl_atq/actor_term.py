@@ -49,7 +49,7 @@ ACTOR_CRITIC_DTYPES = {"bfloat16": torch.bfloat16, "float16": torch.float16, "fl
 
 #: rows (points x states) per chunk of the actor term on the CPU with ``actor_chunk_rows="auto"``, for
 #: exact and for bf16/fp16 critic evaluations; chosen from ``benchmarks/update_cost.py --chunk-sweep``
-#: (docs/RESULTS.md; 1024-row chunks were slowest in both precisions, one chunk for all rows too at n=1024)
+#: (docs/results/update_cost.md; 1024-row chunks were slowest in both precisions, one chunk for all rows too at n=1024)
 AUTO_CHUNK_ROWS_CPU = 8192
 AUTO_CHUNK_ROWS_CPU_LOW_PRECISION = 16384
 

@@ -74,7 +74,7 @@ class ATQSACLoss(SharedPointActorTerm, SACLoss):
             ``torch.compile`` the loop, whose calls are then ``torch.func.functional_call`` per critic,
             which keeps the point count a dynamic size; ``deactivate_vmap=True`` always loops). Both
             give the same values; on a 2-core CPU the loop measured 1.4-2.9x faster at n >= 16 for 2
-            and for 10 critics (``benchmarks/update_cost.py``, docs/RESULTS.md). Either way the points
+            and for 10 critics (``benchmarks/update_cost.py``, docs/results/update_cost.md). Either way the points
             are never looped over.
         actor_critic_dtype (torch.dtype or str, optional): precision of the critic evaluations on
             the ``[n, N]`` rows of the actor term. ``None`` (default): the critics' own dtype, exact.
@@ -82,7 +82,7 @@ class ATQSACLoss(SharedPointActorTerm, SACLoss):
             evaluations run under :func:`torch.autocast` on the critics' device (AMX/AVX512-BF16
             CPUs, CUDA); the critic loss, the targets and the actor's distribution keep their
             dtype. How much error this adds against the estimator's own is measured in
-            ``benchmarks/precision_accuracy.py`` (docs/RESULTS.md). A dtype the device cannot
+            ``benchmarks/precision_accuracy.py`` (docs/results/update_cost.md). A dtype the device cannot
             autocast to raises a ValueError at the first forward.
         actor_chunk_rows (int, "auto" or None): evaluate the ``[n, N]`` rows in chunks of about
             this many rows (whole points, at least one per chunk). Each chunk's critic forward

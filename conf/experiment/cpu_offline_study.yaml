@@ -1,7 +1,7 @@
 # @package _global_
 # CPU-scale offline evidence study: the paper's Table 1 (data fractions of halfcheetah-medium) on the
 # local halfcheetah-medium file that make_dataset.py builds from the online study's HalfCheetah SAC run
-# (docs/RESULTS.md, "The local HalfCheetah datasets"). Two sweeps, two jobs at a time:
+# (docs/results/cpu_study.md, "The local HalfCheetah datasets"). Two sweeps, two jobs at a time:
 #   python sota_scripts/atq_sac_offline.py -m experiment=cpu_offline_study                       # ATQ, SAC-N x 5 seeds
 #   python sota_scripts/atq_sac_offline.py -m experiment=cpu_offline_study algo=cql,iql,bc seed=0,1,2
 #   python sota_scripts/study.py records runs/offline_study/<stamp> --out docs/results/runs/offline

@@ -1,7 +1,7 @@
 # @package _global_
 # CPU-scale offline evidence study on the local halfcheetah-medium-replay file (make_dataset.py medium-replay
 # from the online study's HalfCheetah SAC seed-0 run at 35k frames: 35 episodes, normalized 8.9), where the
-# SAC-N backbone learns at CPU sizes (on the local medium file it does not; docs/RESULTS.md section 6).
+# SAC-N backbone learns at CPU sizes (on the local medium file it does not; docs/results/offline_data_fraction_pilot.md).
 # ATQ vs SAC-N at two data fractions (whole episodes, chosen by the seed), CQL / IQL / BC beside them:
 #   python sota_scripts/atq_sac_offline.py -m experiment=cpu_offline_study_medium_replay hydra.sweep.dir=runs/mr_study
 #   python sota_scripts/atq_sac_offline.py -m experiment=cpu_offline_study_medium_replay algo=cql,iql,bc \
@@ -14,7 +14,7 @@
 # halfcheetah setting; CQL / IQL keep their two critics, BC has none). optim.num_updates=15000: where the
 # SAC-N pilot's score stopped rising (74.0 at 15k, 75.4 at 17.5k, 63.1 at 25k; seed 0, 100 %). The smaller
 # fraction is 0.5 (18 of the 35 episodes): at 0.3 (10 episodes) SAC-N did not learn in 25k updates (10.6
-# at 2.5k, -3.3 at 25k), at 0.5 it reached 72.0 at 15k (docs/RESULTS.md section 10).
+# at 2.5k, -3.3 at 25k), at 0.5 it reached 72.0 at 15k (docs/results/offline_medium_replay_study.md).
 #
 # M and beta: the runs' returns lie in about -300..1500 here (normalized 0..75), the data's -75: with M=5
 # and beta=0.001 (R_ref = 0) eq. 11 gives b = 4 (32 points) for R < 134, 3 (20 points) up to 470, 2 (13

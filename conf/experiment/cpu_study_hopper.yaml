@@ -10,11 +10,11 @@
 #   python sota_scripts/study.py resume runs/cpu_study/Hopper-v5/<stamp> | xargs -d '\n' -P 2 -I{} sh -c '{}'
 #
 # Reduced from the paper (about 3 CPU-hours for this task at the earlier Hopper runs' speed, up to 9 on a
-# heavily loaded machine: docs/RESULTS.md, section 5):
+# heavily loaded machine: docs/results/cpu_study.md):
 # 64x64 networks (paper 256x256), batch 128 (256), 50k frames (1M), M=5 (10), lr 1e-3 (3e-4), alpha_lr 1e-3
 # (3e-4: too slow for 45k updates, measured in the quickstart), 5k random frames. The same for every arm.
 # lr 1e-3 (Tianshou's MuJoCo SAC setting) because SAC at 3e-4 stays on Hopper's 200-300 plateau at this
-# size: SAC pilots, one seed each (docs/results/pilots/Hopper-v5/, docs/RESULTS.md section 5):
+# size: SAC pilots, one seed each (docs/results/pilots/Hopper-v5/, docs/results/cpu_study.md):
 #   64x64, batch 128, lr 3e-4: 267 at 50k frames, 640 at 100k (17 min per run)
 #   256x256, batch 256, lr 3e-4: 586 at 50k, 1151 at 100k (35 min per run; ATQ/QMC arms unaffordable)
 #   64x64, batch 128, lr 1e-3 (this preset): 1539 and 473 at 50k (seeds 0, 1; 400-950 from 25k frames on;

@@ -2,7 +2,7 @@
 # First run: Pendulum-v1 on a CPU, ATQ with M=4 (at most 16 points per actor update: the actor term
 # costs about linear in points x batch on a CPU, so the paper's M=10 is a GPU setting). It reaches
 # the solved level (mean deterministic eval return >= -200 over 20 episodes) in 7k-9k frames with
-# both ATQ and SAC; measured per seed in README.md and docs/RESULTS.md.
+# both ATQ and SAC; measured per seed in README.md and docs/results/online_quickstart.md.
 # The base level: conf/env/pendulum.yaml sets return_reference=-1600 and beta=0.0007, so eq. 11 on
 # R - R_ref moves b from 3 (random policy, R ~ -1500) to 1 (R > -610) as the return rises.
 # Smaller than the paper's SAC (64x64 networks, batch 128) so that an update costs ~16 ms (SAC) to
@@ -10,7 +10,7 @@
 #   python sota_scripts/atq_sac_online.py experiment=quickstart
 #   python sota_scripts/atq_sac_online.py experiment=quickstart estimator=sac
 # Not InvertedPendulum-v5: with these networks SAC plateaus there at 70-110 for 15k frames
-# (docs/RESULTS.md, section 3).
+# (docs/results/online_quickstart.md).
 defaults:
   - override /env: pendulum
 collector:
