@@ -34,7 +34,7 @@ CODE_TREES = ("torchrl_atq", "sota_scripts", "benchmarks", "examples", "tests")
 
 def _text_files() -> list[Path]:
     files = [ROOT / "README.md", ROOT / "CHANGELOG.md", ROOT / "CITATION.cff"]
-    for tree in ("docs", "conf"):
+    for tree in ("docs", "conf", "benchmarks/results"):
         files += sorted(p for p in (ROOT / tree).rglob("*") if p.is_file() and p.suffix in TEXT_SUFFIXES)
     return [p for p in files if p.is_file()]
 
