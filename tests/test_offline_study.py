@@ -103,7 +103,9 @@ def test_tiny_sweep_of_the_preset_gives_the_table_and_csv(sweep, tmp_path):
     copied = save_records(sweep, records)
     assert len(copied) == 12 and not any((p / "checkpoints").exists() for p in copied)
     provenance = json.loads((records / sweep.name / "provenance.json").read_text())
-    assert provenance["source"] == str(sweep.resolve())
+    assert provenance["source"] == f"runs/{sweep.name}"  # outside the checkout: by its name, no machine path
+    # each copied summary names its record, not the dir it was trained in
+    assert all(json.loads((p / "summary.json").read_text())["run_dir"] == str(p) for p in copied)
     # the sweep dir lies outside any checkout: the commit is the one the runs recorded for their code
     assert provenance["commit"] == code_commit() == json.loads((copied[0] / "summary.json").read_text())["code_commit"]
 

@@ -970,6 +970,7 @@ def save_records(sweep: Path, out: Path) -> list[Path]:
             if (run / name).is_file():
                 (dest / name).parent.mkdir(parents=True, exist_ok=True)
                 shutil.copy2(run / name, dest / name)
+        _relocate_summary(dest / "summary.json", dest)
         for csv_file in sorted((run / "logs" / "scalars").glob("*.csv")):
             (dest / "logs" / "scalars").mkdir(parents=True, exist_ok=True)
             shutil.copy2(csv_file, dest / "logs" / "scalars" / csv_file.name)
@@ -981,6 +982,18 @@ def save_records(sweep: Path, out: Path) -> list[Path]:
     return copied
 
 
+def _relocate_summary(path: Path, dest: Path) -> None:
+    """A copied ``summary.json`` names the record's own folder as its ``run_dir`` (and its final checkpoint
+    by its name under it): the record, not the machine's run dir the run was trained in."""
+    if not path.is_file():
+        return
+    summary = json.loads(path.read_text())
+    summary["run_dir"] = record_path(dest)
+    if summary.get("checkpoint"):
+        summary["checkpoint"] = f"{record_path(dest)}/checkpoints/{Path(summary['checkpoint']).name}"
+    path.write_text(json.dumps(summary, indent=1) + "\n")
+
+
 def _provenance(sweep: Path, dest_root: Path, copied: list[Path]) -> dict:
     """Where the records came from and the commit of the code that ran them: the ``code_commit`` their
     summaries recorded (one commit, or each run's where they differ), else the commit of the checkout
@@ -989,7 +1002,9 @@ def _provenance(sweep: Path, dest_root: Path, copied: list[Path]) -> dict:
     from torchrl_atq.recipes.relaunch import read_summary
 
     commits = {str(dest.relative_to(dest_root)): (read_summary(dest) or {}).get("code_commit") for dest in copied}
-    out = {"source": str(sweep.resolve())}
+    # a sweep dir inside the checkout by its path there; one elsewhere by its name (no machine's path)
+    source = record_path(sweep)
+    out = {"source": source if not Path(source).is_absolute() else f"runs/{sweep.name}"}
     recorded = set(commits.values())
     if None in recorded:
         out["commit"] = git_commit(sweep)
