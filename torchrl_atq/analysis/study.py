@@ -977,9 +977,25 @@ def save_records(sweep: Path, out: Path) -> list[Path]:
         copied.append(dest)
     if copied:
         if (sweep / "multirun.yaml").is_file():
-            shutil.copy2(sweep / "multirun.yaml", dest_root / "multirun.yaml")
+            (dest_root / "multirun.yaml").write_text(_relocate_multirun((sweep / "multirun.yaml").read_text(), sweep))
         (dest_root / "provenance.json").write_text(json.dumps(_provenance(sweep, dest_root, copied), indent=1) + "\n")
     return copied
+
+
+def _relocate_multirun(text: str, sweep: Path) -> str:
+    """Hydra's ``multirun.yaml`` of a sweep without the machine's paths: the sweep dir as the provenance
+    names it, the launch's working dir as ``.`` and its config dir as ``conf``.
+
+    Examples:
+        >>> print(_relocate_multirun("dir: /m/runs/s\\ncwd: /m/repo\\n- path: /m/repo/conf", Path("/m/runs/s")))
+        dir: runs/s
+        cwd: .
+        - path: conf
+    """
+    source = record_path(sweep)
+    text = text.replace(str(Path(sweep).resolve()), source if not Path(source).is_absolute() else f"runs/{sweep.name}")
+    text = re.sub(r"(cwd: )/\S+", r"\1.", text)
+    return re.sub(r"(- path: )/\S+/conf\b", r"\1conf", text)
 
 
 def _relocate_summary(path: Path, dest: Path) -> None:

@@ -1,0 +1,3 @@
+- experiment=reference_ppo_rpo
+- algo=ppo
+- seed=0

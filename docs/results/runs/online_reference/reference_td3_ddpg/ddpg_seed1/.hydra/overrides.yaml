@@ -1,0 +1,3 @@
+- experiment=reference_td3_ddpg
+- algo=ddpg
+- seed=1

@@ -1,0 +1,3 @@
+- experiment=reference_td3_ddpg
+- algo=td3
+- seed=1

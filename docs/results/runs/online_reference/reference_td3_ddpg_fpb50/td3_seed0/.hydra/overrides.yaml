@@ -1,0 +1,4 @@
+- experiment=reference_td3_ddpg
+- algo=td3
+- seed=0
+- collector.frames_per_batch=50
