@@ -41,6 +41,7 @@ __all__ = [
     "OFFLINE_ALGOS",
     "SAC_N_ALGOS",
     "algo_common",
+    "recipe_common",
     "algo_label",
     "make_baseline_loss",
     "make_value_network",
@@ -67,21 +68,27 @@ def update_loss_keys(name: str) -> tuple[str, ...] | None:
     return get_algorithm(name).update_loss_keys
 
 
-def algo_common(cfg, *, obs_dim: int | None, device: torch.device | str = "cpu") -> dict:
-    """The plain values every algorithm's factories may take, read from the recipe's config once:
-    ``gamma``, ``alpha_init``, ``num_qvalue_nets``, ``deactivate_vmap``, ``obs_dim``, ``network`` (a
-    dict) and ``device``; ``shared_point`` (the actor-term settings) where the algorithm accepts an
-    estimator, else ``None``."""
-    algorithm = get_algorithm(str(cfg.algo.name))
+def recipe_common(cfg, *, obs_dim: int | None, device: torch.device | str = "cpu") -> dict:
+    """The plain values both recipes' algorithm factories take, read from the config once: ``gamma``,
+    ``num_qvalue_nets``, ``deactivate_vmap``, ``obs_dim``, ``network`` (a dict) and ``device``."""
     network = OmegaConf.to_container(cfg.network, resolve=True) if cfg.get("network") is not None else {}
     return {
         "gamma": float(cfg.optim.gamma),
-        "alpha_init": float(cfg.optim.get("alpha_init", 1.0)),
         "num_qvalue_nets": int(network.get("num_qvalue_nets", 2)),
         "deactivate_vmap": bool((cfg.get("loss") or {}).get("deactivate_vmap", False)),
         "obs_dim": obs_dim,
         "network": network,
         "device": device,
+    }
+
+
+def algo_common(cfg, *, obs_dim: int | None, device: torch.device | str = "cpu") -> dict:
+    """The offline algorithms' :func:`recipe_common` plus ``alpha_init`` and ``shared_point`` (the
+    actor-term settings) where the algorithm accepts an estimator, else ``None``."""
+    algorithm = get_algorithm(str(cfg.algo.name))
+    return {
+        **recipe_common(cfg, obs_dim=obs_dim, device=device),
+        "alpha_init": float(cfg.optim.get("alpha_init", 1.0)),
         "shared_point": shared_point_settings(cfg) if algorithm.accepts_estimator else None,
     }
 

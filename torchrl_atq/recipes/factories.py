@@ -46,7 +46,7 @@ from torchrl.envs import EnvCreator
 from ..actor_term import SharedPointActorTerm
 from ..scheduler import BaseLevelScheduler
 from .algorithms import get_algorithm
-from .baselines import SAC_N_ALGOS, algo_settings, make_baseline_loss
+from .baselines import SAC_N_ALGOS, algo_settings, make_baseline_loss, recipe_common
 from .config import ADAPTIVE
 from .envs import make_env
 from .evaluation import GymnasiumEvalEnv
@@ -96,16 +96,10 @@ def online_common(cfg, specs: dict | None = None, device: torch.device | str = "
     ``gamma``, ``num_qvalue_nets``, ``deactivate_vmap``, ``obs_dim``, ``action_spec``, ``network`` (a dict),
     ``device``, ``seed`` and ``total_frames`` (the run's ``collector.total_frames``; ``None`` where the
     settings do not hold it: those of a checkpoint, whose run may be extended)."""
-    network = OmegaConf.to_container(cfg.network, resolve=True)
     total_frames = (cfg.get("collector") or {}).get("total_frames")
     return {
-        "gamma": float(cfg.optim.gamma),
-        "num_qvalue_nets": int(network.get("num_qvalue_nets", 2)),
-        "deactivate_vmap": bool((cfg.get("loss") or {}).get("deactivate_vmap", False)),
-        "obs_dim": None if specs is None else specs["obs_dim"],
+        **recipe_common(cfg, obs_dim=None if specs is None else specs["obs_dim"], device=device),
         "action_spec": None if specs is None else specs["action_spec"],
-        "network": network,
-        "device": device,
         "seed": int(cfg.seed),
         # None in a checkpoint's settings (a resume may change it): a loaded policy does not train
         "total_frames": None if total_frames is None else int(total_frames),
@@ -113,9 +107,9 @@ def online_common(cfg, specs: dict | None = None, device: torch.device | str = "
 
 
 def _algorithm_of(cfg):
-    """The run's algorithm in its recipe's registry."""
+    """The run's algorithm in its recipe's registry (``None`` for an offline config without ``algo``)."""
     if recipe_of(cfg) == "offline":
-        return get_algorithm(str(cfg.algo.name))
+        return None if cfg.get("algo") is None else get_algorithm(str(cfg.algo.name))
     return online_algorithm(cfg)
 
 
@@ -126,7 +120,7 @@ def make_models(cfg: DictConfig, specs: dict, device: torch.device | str = "cpu"
     An algorithm with models of its own (TD3's deterministic actor, PPO's state-value critic, AWAC's
     Gaussian actor) builds them from its module of :mod:`~torchrl_atq.recipes.algorithms`."""
     net, loss = cfg.network, cfg.get("loss") or {}
-    algorithm = None if recipe_of(cfg) == "offline" and cfg.get("algo") is None else _algorithm_of(cfg)
+    algorithm = _algorithm_of(cfg)
     if algorithm is not None and algorithm.make_models is not None:  # e.g. TD3's or AWAC's actor
         network = OmegaConf.to_container(net, resolve=True)
         return algorithm.make_models(algo_settings(cfg), specs["obs_dim"], specs["action_spec"], network, device)
@@ -212,8 +206,7 @@ def make_update(cfg: DictConfig, loss) -> SACUpdate:
     recipe does not have take SACUpdate's defaults.
     The outputs summed are every ``loss_*`` but for the offline ``algo=cql`` (``update_loss_keys``)."""
     optim = cfg.optim
-    offline = recipe_of(cfg) == "offline"
-    algorithm = None if offline and cfg.get("algo") is None else _algorithm_of(cfg)
+    algorithm = _algorithm_of(cfg)
     compile_cfg = cfg.get("compile") or OmegaConf.create({})
     kind = (cfg.get("estimator") or {}).get("kind", "sac")
     sac_family = algorithm is None or algorithm.name in (*SAC_N_ALGOS, "sac")

@@ -31,6 +31,7 @@ __all__ = [
     "LOSS_NAMES",
     "actor_term_kwargs",
     "has_native_bf16",
+    "deterministic_actor_critic",
     "make_atq_loss",
     "make_deterministic_models",
     "make_sac_models",
@@ -166,6 +167,19 @@ def make_deterministic_models(
     )
     actor.spec = spec
     return actor, qvalue
+
+
+def deterministic_actor_critic(settings, obs_dim: int, action_spec, network: dict, device="cpu"):
+    """An algorithm module's ``make_models`` for TD3, DDPG and TD3+BC: :func:`make_deterministic_models`
+    sized by the recipe's ``network`` dict (``settings`` are not read)."""
+    return make_deterministic_models(
+        obs_dim,
+        action_spec,
+        num_cells=network["num_cells"],
+        depth=network["depth"],
+        activation=network["activation"],
+        device=device,
+    )
 
 
 def has_native_bf16(device: torch.device | str) -> bool:

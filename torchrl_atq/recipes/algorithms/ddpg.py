@@ -12,7 +12,8 @@ from torchrl.modules import OrnsteinUhlenbeckProcessModule
 from torchrl.objectives import DDPGLoss
 
 from torchrl_atq.recipes.algorithms.base import Algorithm, register
-from torchrl_atq.recipes.algorithms.td3 import gaussian_exploration, make_models
+from torchrl_atq.recipes.algorithms.td3 import gaussian_exploration
+from torchrl_atq.recipes.models import deterministic_actor_critic
 
 #: the accepted values of ``algo.exploration``
 EXPLORATIONS = ("gaussian", "ou")
@@ -59,7 +60,7 @@ register(
         name="ddpg",
         summary="DDPG: a deterministic actor and one critic with target networks (TorchRL's DDPGLoss)",
         make_loss=make_loss,
-        make_models=make_models,
+        make_models=deterministic_actor_critic,
         make_exploration=make_exploration,
         logged_keys=("loss_actor", "loss_value"),
         check=check,

@@ -14,19 +14,10 @@ from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import TD3Loss
 
 from torchrl_atq.recipes.algorithms.base import Algorithm, register
-from torchrl_atq.recipes.models import make_deterministic_models
+from torchrl_atq.recipes.models import deterministic_actor_critic
 
-
-def make_models(settings, obs_dim, action_spec, network, device):
-    """The deterministic actor and the critic of the recipe's ``network`` sizes."""
-    return make_deterministic_models(
-        obs_dim,
-        action_spec,
-        num_cells=network["num_cells"],
-        depth=network["depth"],
-        activation=network["activation"],
-        device=device,
-    )
+#: the deterministic actor and the critic of the recipe's ``network`` sizes
+make_models = deterministic_actor_critic
 
 
 def gaussian_exploration(settings, actor, action_spec, device):

@@ -9,19 +9,7 @@ from __future__ import annotations
 from torchrl.objectives import TD3BCLoss
 
 from torchrl_atq.recipes.algorithms.base import OfflineAlgorithm, register
-from torchrl_atq.recipes.models import make_deterministic_models
-
-
-def make_models(settings, obs_dim, action_spec, network, device):
-    """A deterministic actor (an MLP, then a tanh onto the action bounds) and the recipe's critic."""
-    return make_deterministic_models(
-        obs_dim,
-        action_spec,
-        num_cells=network["num_cells"],
-        depth=network["depth"],
-        activation=network["activation"],
-        device=device,
-    )
+from torchrl_atq.recipes.models import deterministic_actor_critic
 
 
 def make_loss(settings, actor, qvalue, common):
@@ -51,7 +39,7 @@ register(
         name="td3_bc",
         summary="TD3+BC: TD3 with a behaviour-cloning term on a deterministic actor (TorchRL's TD3BCLoss)",
         make_loss=make_loss,
-        make_models=make_models,
+        make_models=deterministic_actor_critic,
         logged_keys=("bc_loss", "lmbd"),
         update_settings={"policy_delay": 2, "delayed_target_update": True},  # TD3's delayed actor and targets
         check=check,
