@@ -321,6 +321,65 @@ def test_conf_and_registry(algo):
     assert set(entry.logged_keys) >= {"loss_objective", "loss_critic", "kl_approx", "clip_fraction", "lr"}
 
 
+def test_rpo_actor_is_a_normal_whose_samples_the_env_clips():
+    """RPO's actor is CleanRL's: Normal samples beyond the bounds are stored as sampled, with the sample's
+    log-prob, and the env executes them clipped: the same steps as the clipped actions given to an env
+    that does not clip, and other steps than the raw ones (HalfCheetah's control cost)."""
+    assert rpo.DEFAULTS["distribution"] == "normal" and ppo.DEFAULTS["distribution"] == "tanh_normal"
+    settings = {**rpo.DEFAULTS, **SMALL}
+    clipping = make_env("HalfCheetah-v5", seed=0, clip_actions=True)
+    torch.manual_seed(0)
+    actor, critic = rpo.make_models(settings, 17, clipping.action_spec, None, "cpu")
+    common = {"gamma": 0.99, "device": "cpu", "total_frames": 2560, "seed": 0}
+    loss = rpo.make_loss(settings, actor, critic, common)
+    with torch.no_grad():
+        batch = clipping.rollout(30, actor)
+        log_prob = actor.get_dist(batch).log_prob(batch["action"])
+    actions = batch["action"]
+    assert (actions.abs() > 1).float().mean() > 0.2  # scale 1 at the start: a third of the samples leave [-1, 1]
+    torch.testing.assert_close(batch[loss.tensor_keys.sample_log_prob], log_prob)
+
+    def replay(given):
+        plain = make_env("HalfCheetah-v5", seed=0)
+        td, rewards = plain.reset(), []
+        for a in given:
+            td["action"] = a
+            td = plain.step(td)
+            rewards.append(td["next", "reward"])
+            td = td["next"].clone()
+        return torch.stack(rewards)
+
+    torch.testing.assert_close(replay(actions.clamp(-1, 1)), batch["next", "reward"], rtol=0, atol=0)
+    assert not torch.allclose(replay(actions), batch["next", "reward"])
+
+
+def test_evaluation_clips_actions_to_the_action_space():
+    """The evaluation env executes an out-of-bounds deterministic action (a Normal actor's mean) clipped,
+    and a bounded action unchanged."""
+    from tensordict.nn import TensorDictModule
+
+    from torchrl_atq.recipes.evaluation import GymnasiumEvalEnv
+
+    def constant(value):
+        return TensorDictModule(lambda obs: torch.full((*obs.shape[:-1], 6), value), ["observation"], ["action"])
+
+    returns = {}
+    for value in (5.0, 1.0, 0.5):
+        env = GymnasiumEvalEnv("HalfCheetah-v5", seed=0, max_episode_steps=20)
+        returns[value] = env.episode(constant(value), 20)[0]
+        env.close()
+    assert returns[5.0] == returns[1.0] != returns[0.5]
+
+
+def test_rpo_on_the_tanh_normal_is_still_a_setting(env):
+    """``algo.distribution=tanh_normal`` gives RPO PPO's TanhNormal actor, its actions within the bounds."""
+    actor, *_ = build("rpo", distribution="tanh_normal")
+    batch = collect(env, actor)
+    assert batch["action"].abs().max() <= 2.0
+    with pytest.raises(ValueError, match="algo.distribution must be one of tanh_normal, normal"):
+        build("rpo", distribution="beta")
+
+
 @pytest.mark.slow
 def test_ppo_learns_inverted_pendulum():
     """20k frames of PPO's defaults on InvertedPendulum-v5 (75 to 135 s on the loaded 2-core CPU)."""

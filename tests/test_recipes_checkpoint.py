@@ -139,6 +139,21 @@ def test_mismatch_lists_every_differing_key(tmp_path):
     assert "env" not in msg.split("does not match this run:")[1]
 
 
+def test_metadata_defaults_stand_in_only_for_keys_this_run_records(tmp_path):
+    """An older checkpoint lacks a setting added since: its default stands in where this run records
+    the setting (PPO's algo.distribution), and is ignored where this run has no such setting (SAC)."""
+    net = torch.nn.Linear(1, 1)
+    defaults = {"algo.distribution": "tanh_normal"}
+    path = Checkpointer(tmp_path, metadata={"algo.name": "ppo"}).save(1, {"net": net})
+    same = {"algo.name": "ppo", "algo.distribution": "tanh_normal"}
+    Checkpointer(tmp_path, metadata=same, metadata_defaults=defaults).load(path, {"net": net})
+    other = {"algo.name": "ppo", "algo.distribution": "normal"}
+    with pytest.raises(CheckpointError, match="algo.distribution: checkpoint 'tanh_normal', this run 'normal'"):
+        Checkpointer(tmp_path, metadata=other, metadata_defaults=defaults).load(path, {"net": net})
+    sac = Checkpointer(tmp_path, metadata={"algo.name": "sac"}).save(2, {"net": net})
+    Checkpointer(tmp_path, metadata={"algo.name": "sac"}, metadata_defaults=defaults).load(sac, {"net": net})
+
+
 def test_state_that_does_not_fit(tmp_path):
     path = Checkpointer(tmp_path).save(1, {"net": torch.nn.Linear(2, 2)})
     with pytest.raises(CheckpointError, match="saved state of 'net' does not fit"):

@@ -4,7 +4,7 @@
 # minibatches of 64 (a new permutation each epoch), GAE lambda 0.95 recomputed at every epoch, clip 0.2,
 # critic coefficient 0.25, no entropy bonus, Adam lr 3e-4 (eps 1e-5) annealed linearly to 0 over the
 # run's updates, no gradient clipping, 64x64 tanh networks with orthogonal initialization, a TanhNormal
-# actor with a state-independent scale; gamma is the recipe's optim.gamma (0.99, as TorchRL's).
+# actor with a state-independent scale (distribution: normal gives CleanRL's clipped Normal instead); gamma is the recipe's optim.gamma (0.99, as TorchRL's).
 # Deviations from TorchRL's script:
 #  - observation normalization is a module at the front of both networks, updated by the learner with
 #    each batch's observations (exact running mean and variance, no decay; TorchRL's VecNorm has decay
@@ -34,3 +34,4 @@ algo:
   depth: 2
   activation: tanh
   normalize_observations: true
+  distribution: tanh_normal      # TorchRL's TanhNormal; normal: CleanRL's Normal, its samples clipped by the env

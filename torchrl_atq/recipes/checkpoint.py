@@ -259,7 +259,7 @@ class Checkpointer:
         keep: how many checkpoints to keep (older ones are deleted after a successful save).
         metadata_defaults: the value of a metadata key that checkpoints written before the key existed
             do not record (the online recipe's ``algo.name``: ``"sac"``); such a checkpoint compares as if
-            it held that value.
+            it held that value, where this run records the key.
 
     Any object with ``state_dict()`` / ``load_state_dict()`` can be stored (modules, optimizers,
     schedulers, loggers); replay buffers go through ``buffers=`` (``dumps`` / ``loads``).
@@ -417,7 +417,9 @@ class Checkpointer:
     def check_metadata(self, manifest: Mapping) -> None:
         """Raise :class:`CheckpointError` listing every metadata key that differs from this run."""
         # a key an older checkpoint does not record holds the value it had before the key existed
-        theirs = {**self.metadata_defaults, **manifest.get("metadata", {})}
+        # a default stands in only for a key this run records (an algorithm's setting added since)
+        defaults = {k: v for k, v in self.metadata_defaults.items() if k in self.metadata}
+        theirs = {**defaults, **manifest.get("metadata", {})}
         diffs = []
         for key in sorted(set(theirs) | set(self.metadata)):
             a, b = theirs.get(key, "<missing>"), self.metadata.get(key, "<missing>")

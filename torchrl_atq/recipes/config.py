@@ -526,8 +526,9 @@ def check_online_config(cfg) -> None:
 
 
 #: the online settings that checkpoints written before they existed do not record, with the value
-#: those runs had: the online recipe trained the SAC family only (CHANGELOG 0.2.0, "algo= online")
-ONLINE_METADATA_DEFAULTS = {"algo.name": "sac"}
+#: those runs had: the online recipe trained the SAC family only (CHANGELOG 0.2.0, "algo= online"); PPO
+#: and RPO had a TanhNormal actor before ``algo.distribution``
+ONLINE_METADATA_DEFAULTS = {"algo.name": "sac", "algo.distribution": "tanh_normal"}
 
 #: config keys a resumed run may change (everything else must match the checkpoint)
 RESUMABLE_CHANGES = (

@@ -16,6 +16,7 @@ from functools import partial
 
 import torch
 from torchrl.envs import (
+    ClipTransform,
     Compose,
     DoubleToFloat,
     GymEnv,
@@ -37,6 +38,7 @@ def make_env(
     max_episode_steps: int | None = None,
     from_pixels: bool = False,
     num_envs: int = 1,
+    clip_actions: bool = False,
 ) -> TransformedEnv:
     """A :class:`~torchrl.envs.GymEnv` with InitTracker, StepCounter, DoubleToFloat and RewardSum.
 
@@ -51,6 +53,10 @@ def make_env(
             auto-reset in the same step, which TorchRL reads back as a done step and a reset). Each
             copy truncates by Gymnasium's TimeLimit at ``max_episode_steps`` (at most the env's own
             limit, as with one env); seeded, copy ``i`` gets ``seed + i``.
+        clip_actions: clip the actions the env is given to its action space's bounds (an inverse
+            :class:`~torchrl.envs.ClipTransform`, as Gymnasium's ``ClipAction`` wrapper), for a policy
+            whose samples are unbounded (a Normal actor: PPO's ``algo.distribution=normal``, RPO). The
+            policy's own ``"action"`` entry is kept as sampled: its log-prob is that of the sample.
 
     ``RewardSum`` writes ``("next", "episode_reward")`` (the base-level scheduler reads it) and
     ``StepCounter`` ``step_count``.
@@ -82,6 +88,8 @@ def make_env(
             base = GymWrapper(copies, device=device)  # TransformedEnv(..., VecGymEnvTransform()): TorchRL's own
         counter = StepCounter()  # the copies truncate themselves (TimeLimit), in the step they reset
     transforms = Compose(InitTracker(), counter, DoubleToFloat(), RewardSum())
+    if clip_actions:
+        transforms.append(_clip_actions(name, base.action_spec.space))
     if isinstance(base, TransformedEnv):
         base.append_transform(transforms)
         env = base
@@ -90,6 +98,18 @@ def make_env(
     if seed is not None:
         env.set_seed(seed)
     return env
+
+
+def _clip_actions(name: str, space) -> ClipTransform:
+    """TorchRL's ClipTransform of the env's action bounds (it takes scalar bounds: one value for every
+    dimension, as every MuJoCo task has)."""
+    low, high = space.low.unique(), space.high.unique()
+    if low.numel() != 1 or high.numel() != 1:
+        raise ValueError(
+            f"clip_actions=True needs the same bounds in every action dimension; {name} has low "
+            f"{space.low.tolist()} and high {space.high.tolist()}."
+        )
+    return ClipTransform(in_keys_inv=["action"], low=float(low), high=float(high))
 
 
 def check_num_envs(num_envs) -> None:

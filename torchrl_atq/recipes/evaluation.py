@@ -102,6 +102,9 @@ class GymnasiumEvalEnv:
     :meth:`episode`, ``[rows]`` in :meth:`episodes`) and, where the policy has ``observe_reward``, calls
     ``observe_reward(i, reward)`` after each of copy ``i``'s steps. Other policies are called as before.
 
+    The actions are clipped to the env's action space before each step (Gymnasium's ``ClipAction``):
+    a Normal actor's mean may leave the bounds; a bounded actor's actions pass unchanged.
+
     Examples:
         >>> env = GymnasiumEvalEnv("HalfCheetah-v5", seed=3, max_episode_steps=10)
         >>> env.env.spec.id, env.max_episode_steps
@@ -194,7 +197,7 @@ class GymnasiumEvalEnv:
             if start is not None:
                 td.set("env_index", torch.tensor(0))
             action = policy(td).get(self.action_key)
-            obs, reward, terminated, truncated, _ = self.env.step(action.cpu().numpy())
+            obs, reward, terminated, truncated, _ = self.env.step(self._clip(action.cpu().numpy()))
             rewards.append(reward)
             if observe is not None:
                 observe(0, reward)
@@ -234,7 +237,7 @@ class GymnasiumEvalEnv:
             actions = policy(td).get(self.action_key).cpu().numpy()
             still = []
             for row, i in enumerate(active):
-                obs[i], reward, terminated, truncated, _ = self.envs[i].step(actions[row])
+                obs[i], reward, terminated, truncated, _ = self.envs[i].step(self._clip(actions[row]))
                 rewards[i].append(reward)
                 if observe is not None:
                     observe(i, reward)
@@ -253,6 +256,11 @@ class GymnasiumEvalEnv:
                 still.append(i)
             active = still
         return [order[j % self.num_envs][j // self.num_envs] for j in range(num_episodes)]
+
+    def _clip(self, action: np.ndarray) -> np.ndarray:
+        space = self.env.action_space
+        low, high = getattr(space, "low", None), getattr(space, "high", None)
+        return action if low is None else np.clip(action, low, high)
 
     def close(self) -> None:
         for env in self.envs:

@@ -395,9 +395,16 @@ def make_collector(
         return None
     env_seed = cfg.seed + frames_done
 
+    # an unbounded (Normal) actor's samples are clipped by the env, as CleanRL's ClipAction wrapper
+    clip_actions = (cfg.get("algo") or {}).get("distribution") == "normal"
+
     def env_maker(seed):
         return lambda: make_env(
-            cfg.env.name, seed=seed, max_episode_steps=col.max_episode_steps, num_envs=int(col.get("num_envs", 1))
+            cfg.env.name,
+            seed=seed,
+            max_episode_steps=col.max_episode_steps,
+            num_envs=int(col.get("num_envs", 1)),
+            clip_actions=clip_actions,
         )
 
     kwargs = dict(

@@ -34,7 +34,8 @@ def collect_episodes(env_id: str, steps: int, seed: int, act_fn, num_envs: int =
     The policy is called once per step on the batch of all envs (much cheaper per step than one
     call per env). Episodes end on termination or the env's time limit and are returned whole, in
     the order they finished; the episodes still running when ``steps`` is reached come last,
-    their final step marked truncated and ``"cut": True``.
+    their final step marked truncated and ``"cut": True``. Actions are clipped to the action space
+    (stored as the env executed them).
     """
     import gymnasium as gym
 
@@ -58,6 +59,7 @@ def collect_episodes(env_id: str, steps: int, seed: int, act_fn, num_envs: int =
     while taken < steps:
         active = list(range(min(num_envs, steps - taken)))
         actions = np.asarray(act_fn(np.stack([obs[i] for i in active])), dtype=np.float32)
+        actions = np.clip(actions, envs[0].action_space.low, envs[0].action_space.high)  # what the env executes
         for j, i in enumerate(active):
             next_obs, reward, terminated, truncated, _ = envs[i].step(actions[j])
             ep = current[i]

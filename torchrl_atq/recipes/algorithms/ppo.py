@@ -10,7 +10,10 @@ Adam (lr 3e-4, eps 1e-5) steps the actor and the critic on the sum of the loss t
 rate annealed linearly to 0 over the run's updates; no gradient clipping unless ``algo.max_grad_norm``.
 
 The networks are TorchRL's: 64x64 tanh MLPs with orthogonal initialization (gain 1 for the actor,
-0.01 for the critic, biases 0), a TanhNormal actor with a state-independent scale. The observations
+0.01 for the critic, biases 0), a TanhNormal actor with a state-independent scale
+(``algo.distribution=tanh_normal``). ``algo.distribution=normal`` gives CleanRL's actor instead: a
+Normal in action space whose samples the env clips to the action bounds (the stored action, and its
+log-prob, are the sample's); RPO uses it. The observations
 are standardized by an :class:`ObservationNormalizer` placed first in both networks (one instance) in
 place of TorchRL's ``VecNorm`` transform of the env: the statistics move only when the learner is
 given a batch, so the collector, the evaluation and a restored policy see raw observations and the
@@ -27,7 +30,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule
 from torch import nn
-from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
@@ -35,6 +38,7 @@ from torchrl_atq.recipes.algorithms.base import Algorithm, register
 from torchrl_atq.recipes.models import ACTIVATIONS, _activation
 
 __all__ = [
+    "DISTRIBUTIONS",
     "LOGGED_KEYS",
     "ObservationNormalizer",
     "PPOLearner",
@@ -55,6 +59,10 @@ LOGGED_KEYS = (
     "explained_variance",
     "lr",
 )
+
+
+#: ``algo.distribution``'s choices: the actor's distribution over the pre-tanh or the action space
+DISTRIBUTIONS = ("tanh_normal", "normal")
 
 
 class ObservationNormalizer(nn.Module):
@@ -135,8 +143,12 @@ def build_models(
     loc_module: nn.Module | None = None,
 ) -> tuple[ProbabilisticActor, ValueOperator]:
     """PPO's ``(actor, critic)`` of ``settings`` (``num_cells``, ``depth``, ``activation``,
-    ``normalize_observations``); ``loc_module``, if given, is applied to the actor's pre-tanh loc
-    before the scale is added (RPO's perturbation)."""
+    ``normalize_observations``, ``distribution``); ``loc_module``, if given, is applied to the actor's
+    loc before the scale is added (RPO's perturbation).
+
+    ``distribution``: ``"tanh_normal"`` (TorchRL's PPO: a TanhNormal over the action bounds) or
+    ``"normal"`` (CleanRL's: an unbounded Normal, its samples clipped by the env:
+    ``make_env(clip_actions=True)``, and its deterministic action, the mean, by the evaluation env)."""
     act = _activation(settings["activation"])
     cells = [int(settings["num_cells"])] * int(settings["depth"])
     action_dim = int(action_spec.shape[-1])
@@ -151,12 +163,19 @@ def build_models(
         *pre, policy_mlp, *mid, AddStateIndependentNormalScale(action_dim, scale_lb=1e-8, device=device)
     )
     spec = action_spec.to(device)
+    distribution = settings.get("distribution", "tanh_normal")
+    if distribution not in DISTRIBUTIONS:
+        raise ValueError(f"algo.distribution must be one of {', '.join(DISTRIBUTIONS)}, got {distribution!r}.")
+    if distribution == "tanh_normal":
+        dist_class, dist_kwargs = TanhNormal, {"low": spec.space.low, "high": spec.space.high, "tanh_loc": False}
+    else:
+        dist_class, dist_kwargs = IndependentNormal, {}
     actor = ProbabilisticActor(
         TensorDictModule(policy_net, in_keys=["observation"], out_keys=["loc", "scale"]),
         in_keys=["loc", "scale"],
         spec=spec,
-        distribution_class=TanhNormal,
-        distribution_kwargs={"low": spec.space.low, "high": spec.space.high, "tanh_loc": False},
+        distribution_class=dist_class,
+        distribution_kwargs=dist_kwargs,
         return_log_prob=True,  # the collected batch carries the log-prob ClipPPOLoss reads
         default_interaction_type="random",
     )
@@ -444,6 +463,7 @@ DEFAULTS: dict[str, Any] = {
     "depth": 2,
     "activation": "tanh",
     "normalize_observations": True,
+    "distribution": "tanh_normal",
 }
 
 
@@ -471,6 +491,7 @@ def check(settings, c) -> None:
     c.integer("algo.depth", settings.get("depth"), low=1)
     c.choice("algo.activation", settings.get("activation"), tuple(ACTIVATIONS))
     c.choice("algo.normalize_observations", settings.get("normalize_observations"), (True, False))
+    c.choice("algo.distribution", settings.get("distribution"), DISTRIBUTIONS)
 
 
 register(

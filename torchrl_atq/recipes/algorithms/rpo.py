@@ -3,9 +3,16 @@ whose actor mean is perturbed by ``U(-alpha, alpha)`` noise (``algo.rpo_alpha``,
 actions are evaluated again in the update, as CleanRL's ``get_action_and_value`` does when it is given
 an action. The collection and the evaluation use the unperturbed actor.
 
-Everything else is :mod:`~torchrl_atq.recipes.algorithms.ppo`'s (TorchRL's PPO settings); with the
-TanhNormal actor the noise is added to the pre-tanh loc, one draw per frame and action dimension at
-each update, from the learner's generator (saved with its state).
+The actor is CleanRL's: a Normal in action space (``algo.distribution=normal``) whose samples the env
+clips to the action bounds, the noise added to its mean, one draw per frame and action dimension at
+each update, from the learner's generator (saved with its state). Everything else is
+:mod:`~torchrl_atq.recipes.algorithms.ppo`'s (TorchRL's PPO settings).
+
+With PPO's TanhNormal actor instead (``algo.distribution=tanh_normal``), the noise lands on the
+pre-tanh mean: the perturbation pushes the scale up, as RPO intends, but a pre-tanh scale near 2
+saturates the tanh, so the actions are nearly ``+-1`` whatever the mean, and the policy stops learning
+(a Hopper-v5 run's returns fell from 3400 to 40 after 650k frames with a scale of 1.9-2.1 on two of
+its three dimensions; docs/results/online_baselines_reference.md).
 """
 
 from __future__ import annotations
@@ -67,7 +74,8 @@ class UniformLocNoise(nn.Module):
 
 
 def make_models(settings, obs_dim, action_spec, network, device):
-    """PPO's networks with a :class:`UniformLocNoise` of ``algo.rpo_alpha`` on the actor's loc."""
+    """PPO's networks (``algo.distribution``: Normal by default) with a :class:`UniformLocNoise` of
+    ``algo.rpo_alpha`` on the actor's loc."""
     return ppo.build_models(settings, obs_dim, action_spec, device, loc_module=UniformLocNoise(settings["rpo_alpha"]))
 
 
@@ -79,8 +87,8 @@ def make_learner(settings, loss, common) -> ppo.PPOLearner:
     return ppo.PPOLearner(loss, perturbation=noise, **ppo.learner_kwargs(settings, common))
 
 
-#: ``conf/algo/rpo.yaml``'s settings: PPO's and ``rpo_alpha``
-DEFAULTS = {**ppo.DEFAULTS, "name": "rpo", "rpo_alpha": 0.5}
+#: ``conf/algo/rpo.yaml``'s settings: PPO's with CleanRL's Normal actor, and ``rpo_alpha``
+DEFAULTS = {**ppo.DEFAULTS, "name": "rpo", "distribution": "normal", "rpo_alpha": 0.5}
 
 
 def check(settings, c) -> None:
