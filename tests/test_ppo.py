@@ -382,12 +382,13 @@ def test_rpo_on_the_tanh_normal_is_still_a_setting(env):
 
 @pytest.mark.slow
 def test_ppo_learns_inverted_pendulum():
-    """20k frames of PPO's defaults on InvertedPendulum-v5 (75 to 135 s on the loaded 2-core CPU)."""
+    """6k frames of PPO on InvertedPendulum-v5, its defaults but for 512-frame batches (12 batches of
+    80 updates: 20-40 s on the loaded 2-core CPU; 20k frames of 2048 took 75-135 s)."""
     torch.manual_seed(0)
     env = make_env("InvertedPendulum-v5", seed=0)
-    settings = dict(ppo.DEFAULTS)
+    settings = {**ppo.DEFAULTS, "frames_per_batch": 512}
     actor, critic = ppo.make_models(settings, 4, env.action_spec, None, "cpu")
-    common = {"gamma": 0.99, "device": "cpu", "total_frames": 20480, "seed": 0}
+    common = {"gamma": 0.99, "device": "cpu", "total_frames": 6144, "seed": 0}
     learner = ppo.make_learner(settings, ppo.make_loss(settings, actor, critic, common), common)
     evaluation = make_env("InvertedPendulum-v5", seed=100)
 
@@ -397,7 +398,7 @@ def test_ppo_learns_inverted_pendulum():
 
     untrained = mean_return(actor)
     random = mean_return(None, 10)
-    collector = Collector(env, actor, frames_per_batch=2048, total_frames=20480)
+    collector = Collector(env, actor, frames_per_batch=512, total_frames=6144)
     for batch in collector:
         learner.learn(batch)
     collector.shutdown()
