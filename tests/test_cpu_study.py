@@ -441,7 +441,8 @@ def test_presets_move_b_inside_the_returns_reached_and_match_qmc_to_atq(preset, 
         }
         bumped = compose("online", overrides=[f"experiment={preset}", "estimator=qmc", "study.qmc_base_level=3"])
     assert bumped.estimator.base_level == 3
-    assert {a: c["estimator"]["base_level"] for a, c in cfgs.items()} == {"sac": 0, "atq": "adaptive", "qmc": 4}
+    levels = {a: c["estimator"]["base_level"] for a, c in cfgs.items()}
+    assert levels == {"sac": 0, "atq": "adaptive", "qmc": levels["qmc"]} and isinstance(levels["qmc"], int)
     rest = [{k: v for k, v in c.items() if k not in ("estimator", "run_label")} for c in cfgs.values()]
     assert rest[0] == rest[1] == rest[2]
     c = cfgs["atq"]
@@ -455,7 +456,13 @@ def test_presets_move_b_inside_the_returns_reached_and_match_qmc_to_atq(preset, 
     points = [expected_evaluated_points(m, base_level_for_return(r, m, beta, ref)) for r in np.linspace(*returns, 9)]
     n_qmc = 2 ** cfgs["qmc"]["estimator"]["base_level"]
     assert min(points) <= n_qmc <= max(points)  # the QMC arm's default sits inside ATQ's range
-    assert abs(math.log2(n_qmc) - math.log2(np.mean(points))) <= 0.5 + 1e-9  # ATQ's mean, rounded in log2
+    # matched as the study's table: the committed ATQ runs' measured mean points per update, rounded in log2
+    with open(ROOT / "docs" / "results" / "cpu_study.csv", newline="") as f:
+        measured = [
+            float(r["mean_points_per_update"]) for r in csv.DictReader(f) if r["env"] == env and r["arm"] == "atq"
+        ]
+    assert len(measured) == 5
+    assert abs(math.log2(n_qmc) - math.log2(np.mean(measured))) <= 0.5 + 1e-9
 
 
 def test_matched_qmc_arm_from_a_second_sweep_is_accepted(study, tmp_path):

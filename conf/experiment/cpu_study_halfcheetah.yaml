@@ -16,16 +16,17 @@
 # b = 4 (32 points) for R < 334, 3 (20 points) up to 1175, 2 (13 points) up to 2452, 1 (8.25 points) up
 # to 5198. Table 2's beta unchanged would keep b >= 3 up to R = 3130.
 #
-# The QMC arm: 2^study.qmc_base_level points, default 16 (the eq. 11 expectation: 13-20 points over returns
-# 500-2500, more while R < 334). Set it from the ATQ arm's measured mean points per update, rounded to a
-# power of two, in two steps as in cpu_study_hopper.yaml (estimator=sac,atq first, then estimator=qmc
-# study.qmc_base_level=<round(log2 mean)>, aggregated together).
+# The QMC arm: 2^study.qmc_base_level points, 32: the committed ATQ runs' measured mean, 23.75 points per
+# update, rounded in log2 (docs/results/cpu_study.md), so the one command above reproduces the table's
+# QMC-32 arm. Eq. 11's expectation before any run is lower (13-20 points over returns 500-2500, 32 while
+# R < 334: 16 rounded); the early b = 4 updates push the measured mean up. For a new task, match it to
+# the ATQ arm's measurement in two steps as in cpu_study_hopper.yaml.
 defaults:
   - override /env: halfcheetah
   - override /hydra/launcher: joblib_local
 
 study:
-  qmc_base_level: 4      # 2^4 = 16 points per actor update for the QMC arm
+  qmc_base_level: 5      # 2^5 = 32 points per actor update for the QMC arm (ATQ's measured 23.75, rounded)
   base_level_of:
     sac: 0               # unused by SAC
     atq: adaptive        # eq. 11

@@ -29,10 +29,11 @@
 # Table 2's beta unchanged would keep b = 4 up to R = 400 and reach b = 2 only at 1410.
 #
 # The QMC arm. Its points should equal ATQ's measured mean points per update rounded to a power of two
-# (log2 rounded to the nearest integer). Default 16 (study.qmc_base_level=4): eq. 9's expected evaluated
-# points averaged over returns 200-1500 is 14.8 (b = 3 or 2); the early b = 4 updates (32 points) push
-# the measured mean up. The one command above uses that default. Matched to the measurement instead,
-# in two steps (the same study; study.py aggregates both sweep dirs together):
+# (log2 rounded to the nearest integer). Default 16 (study.qmc_base_level=4): the committed ATQ runs'
+# measured mean, 21.82 points per update, rounded (docs/results/cpu_study.md), so the one command above
+# reproduces the table's QMC-16 arm; eq. 9's expected evaluated points averaged over returns 200-1500 is
+# 14.8 (b = 3 or 2), 16 rounded too. Matched to a new measurement (another task, other settings), in two
+# steps (the same study; study.py aggregates both sweep dirs together):
 #   python sota_scripts/atq_sac_online.py -m experiment=cpu_study_hopper estimator=sac,atq
 #   python sota_scripts/study.py aggregate runs/cpu_study/Hopper-v5/<stamp1> --out runs/pilot   # ATQ's mean_points_per_update
 #   python sota_scripts/atq_sac_online.py -m experiment=cpu_study_hopper estimator=qmc study.qmc_base_level=<round(log2 mean)>
