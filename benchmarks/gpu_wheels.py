@@ -21,8 +21,20 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
-#: what gpu_check.sh imports: the recipes, the CUDA tests' modules, the offline recipe's readers
-ROOTS = ["torchrl", "tensordict", "gymnasium", "mujoco", "hydra-core", "h5py", "tqdm", "pytest", "scipy"]
+#: what gpu_check.sh imports: the recipes, the CUDA tests' modules, the offline recipe's readers, and
+#: transformers for algo=dt's DTActor (a GPT-2 built from its config; ``--skip transformers`` leaves the package out)
+ROOTS = [
+    "torchrl",
+    "tensordict",
+    "gymnasium",
+    "mujoco",
+    "hydra-core",
+    "h5py",
+    "tqdm",
+    "pytest",
+    "scipy",
+    "transformers",
+]
 #: the GPU image's own PyTorch and what it depends on
 PROVIDED = {
     "torch",
