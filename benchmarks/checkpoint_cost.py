@@ -3,7 +3,7 @@
 A 1M-frame run (``experiment=fig2``) checkpoints every ``checkpoint.interval_frames`` (50k) and on
 SLURM's warning signal, ``signal_delay_s`` before its time limit; each checkpoint holds the replay
 buffer. For every task this builds what ``sota_scripts/atq_sac_online.py`` builds (Hydra compose of
-``conf/online.yaml`` with ``env=<task>``: the env's sizes, the 256x256 networks, the loss, Adam, the
+``conf/online/online.yaml`` with ``env=<task>``: the env's sizes, the 256x256 networks, the loss, Adam, the
 scheduler, the replay buffer of ``replay_buffer.size`` transitions with the entries the recipe
 stores), fills the buffer with ``--transitions`` rows (a real rollout of random actions, repeated),
 and times:
@@ -94,7 +94,7 @@ def measure_task(task: str, transitions: int, scratch: Path) -> dict:
     from torchrl_atq.recipes.factories import replay_keys
 
     torch.set_num_threads(1)
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+    with initialize_config_dir(config_dir=str(ROOT / "conf" / "online"), version_base=None):
         cfg = compose("online", overrides=[f"env={task}", f"replay_buffer.size={transitions}"])
     env, specs, objects, rb = _build(cfg)
     t0 = time.perf_counter()

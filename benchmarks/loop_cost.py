@@ -1,6 +1,6 @@
 """The whole online job, by phase: the recipe against a plain PyTorch + Gymnasium SAC loop, in one process.
 
-Both arms run the same job at the CPU-study sizes (``conf/experiment/cpu_study_halfcheetah.yaml``):
+Both arms run the same job at the CPU-study sizes (``conf/online/experiment/cpu_study_halfcheetah.yaml``):
 HalfCheetah-v5, 64x64 networks, batch 128, ``--random-frames`` uniform random actions, then one update
 per collected frame (100 frames per batch), ``--eval-episodes`` deterministic evaluation episodes every
 ``--eval-interval`` frames (``--eval-envs`` of them side by side, one batched policy call per step), a
@@ -158,7 +158,7 @@ def run_recipe(arm: str, args, work: Path, profile: bool = False) -> dict:
         "num_threads=1",
         *args.recipe_overrides,
     ]
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(ROOT / "conf" / "online"), version_base="1.3"):
         cfg = compose("online", overrides=overrides)
     clock = PhaseClock()
     real = {name: getattr(script, name) for name in ("make_collector", "make_online_replay_buffer", "make_update_step")}

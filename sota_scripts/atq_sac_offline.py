@@ -52,7 +52,7 @@ OFFLINE_LOGGED_KEYS = (
 )
 
 
-@hydra.main(config_path="../conf", config_name="offline", version_base="1.3")
+@hydra.main(config_path="../conf/offline", config_name="offline", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     if skip_if_sweep_stopped():  # a job of a joblib sweep stopped before it began: it starts next launch
         return

@@ -5,10 +5,10 @@
     python sota_scripts/atq_sac_online.py -m seed=0,1,2 estimator=atq,sac
     python sota_scripts/atq_sac_online.py resume=runs/.../checkpoints     # continue a killed run
 
-Configs: conf/online.yaml (defaults: the paper's HalfCheetah run), groups env/, estimator/,
-experiment/. The loop reads top to bottom like TorchRL's sota-implementations/sac: env ->
-models -> loss -> collector -> replay buffer -> (collect, feed the base-level scheduler, update,
-evaluate, log, checkpoint). Plumbing lives in torchrl_atq/recipes/.
+Configs: conf/online/online.yaml (defaults: the paper's HalfCheetah run), groups algo/, arm/, loss/,
+experiment/ there and env/, estimator/ (conf/shared/, linked in). The loop reads top to bottom like
+TorchRL's sota-implementations/sac: env -> models -> loss -> collector -> replay buffer -> (collect,
+feed the base-level scheduler, update, evaluate, log, checkpoint). Plumbing lives in torchrl_atq/recipes/.
 
 A SIGTERM or a first Ctrl-C stops the run at the next gradient-update boundary and checkpoints it
 (exit status 75; the updates still owed for the current batch are carried over, and a resumed run
@@ -62,7 +62,7 @@ from torchrl_atq.recipes.run_context import (
 )
 
 
-@hydra.main(version_base="1.3", config_path="../conf", config_name="online")
+@hydra.main(version_base="1.3", config_path="../conf/online", config_name="online")
 def main(cfg: DictConfig) -> None:
     if skip_if_sweep_stopped():  # a job of a joblib sweep stopped before it began: it starts next launch
         return

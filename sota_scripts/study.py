@@ -8,12 +8,12 @@ study (ATQ, SAC-N, CQL, IQL, BC).
     python sota_scripts/study.py records runs/cpu_study/Hopper-v5/<stamp> --out docs/results/runs/Hopper-v5
     python sota_scripts/study.py aggregate docs/results/runs/Hopper-v5 --out docs/results   # from the records
 
-The CrossQ study (``conf/experiment/cpu_study_crossq.yaml``) aggregates the same way into its own CSV::
+The CrossQ study (``conf/online/experiment/cpu_study_crossq.yaml``) aggregates the same way into its own CSV::
 
     python sota_scripts/study.py aggregate runs/cpu_study_crossq/HalfCheetah-v5/<stamp> --out docs/results \
         --csv crossq_study.csv
 
-The offline study (``conf/experiment/cpu_offline_study.yaml``; :mod:`torchrl_atq.analysis.offline_study`)::
+The offline study (``conf/offline/experiment/cpu_offline_study.yaml``; :mod:`torchrl_atq.analysis.offline_study`)::
 
     python sota_scripts/atq_sac_offline.py -m experiment=cpu_offline_study                  # ATQ, SAC-N
     python sota_scripts/atq_sac_offline.py -m experiment=cpu_offline_study algo=cql,iql,bc seed=0,1,2

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conf_dirs import conf_dir
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf, open_dict
 
@@ -24,7 +25,6 @@ from torchrl_atq.recipes.config import ConfigError, check_online_config
 from torchrl_atq.recipes.offline import check_offline_config
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
 
 _BASES: dict = {}
 
@@ -33,7 +33,7 @@ def _base(recipe: str, groups: tuple[str, ...]):
     """The composed config of ``recipe`` with the group choices ``groups`` (composed once, copied per case)."""
     key = (recipe, groups)
     if key not in _BASES:
-        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        with initialize_config_dir(config_dir=conf_dir(recipe), version_base="1.3"):
             cfg = compose(recipe, overrides=list(groups))
         OmegaConf.resolve(cfg)  # a case changes one value, not what interpolates it
         _BASES[key] = cfg
@@ -294,7 +294,7 @@ def test_the_offline_train_refuses_bad_values_before_it_writes_anything(tmp_path
     spec = importlib.util.spec_from_file_location("atq_sac_offline", ROOT / "sota_scripts" / "atq_sac_offline.py")
     offline = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(offline)
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+    with initialize_config_dir(config_dir=conf_dir("offline"), version_base="1.3"):
         cfg = compose("offline", overrides=["optim.target_update_polyak=1", "checkpoint.keep=0"])
     with pytest.raises(ConfigError) as err:
         offline.train(cfg, tmp_path / "run")

@@ -1,4 +1,4 @@
-"""The CPU-scale study (conf/experiment/cpu_study_*.yaml, sota_scripts/study.py).
+"""The CPU-scale study (conf/online/experiment/cpu_study_*.yaml, sota_scripts/study.py).
 
 The slow tests run the Hopper preset itself as a tiny ``-m`` sweep through the online script (joblib, two
 jobs; 2 seeds x 3 arms, 300 frames (100 updates), 16-unit networks) and aggregate it with rliable; then they
@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conf_dirs import ONLINE_CONF
 
 from torchrl_atq.analysis import study as study_lib
 
@@ -432,7 +433,7 @@ def test_presets_move_b_inside_the_returns_reached_and_match_qmc_to_atq(preset, 
     from torchrl_atq.estimators import expected_evaluated_points
     from torchrl_atq.scheduler import base_level_for_return
 
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(ONLINE_CONF), version_base="1.3"):
         cfgs = {
             arm: OmegaConf.to_container(
                 compose("online", overrides=[f"experiment={preset}", f"estimator={arm}"]), resolve=True
@@ -579,7 +580,7 @@ def test_two_ppo_runs_on_different_grids_are_refused(study, tmp_path):
 
 
 # ---------------------------------------------------------------------------------------- fig2
-#: experiment=fig2's arms (conf/arm/*.yaml): the (algo.name, estimator.kind) pair each one is
+#: experiment=fig2's arms (conf/online/arm/*.yaml): the (algo.name, estimator.kind) pair each one is
 FIG2_ARMS = {
     "sac": ("sac", "sac"),
     "atq": ("sac", "atq"),
@@ -600,8 +601,8 @@ def test_fig2_sweeps_six_arms_of_algo_and_estimator_on_six_tasks_and_three_seeds
 
     from torchrl_atq.recipes.config import check_online_config
 
-    assert sorted(p.stem for p in (ROOT / "conf" / "arm").glob("*.yaml")) == sorted(FIG2_ARMS)
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    assert sorted(p.stem for p in (ONLINE_CONF / "arm").glob("*.yaml")) == sorted(FIG2_ARMS)
+    with initialize_config_dir(config_dir=str(ONLINE_CONF), version_base="1.3"):
         fig2 = compose("online", overrides=["experiment=fig2"], return_hydra_config=True)
         params = {k: str(v) for k, v in fig2.hydra.sweeper.params.items()}
         assert "estimator" not in params and "algo" not in params  # the arm is the pair, not a product

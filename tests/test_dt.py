@@ -14,6 +14,7 @@ import h5py
 import numpy as np
 import pytest
 import torch
+from conf_dirs import OFFLINE_CONF
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 
@@ -58,7 +59,7 @@ TINY = [
 
 
 def _cfg(*overrides):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(OFFLINE_CONF), version_base="1.3"):
         return compose("offline", overrides=[*TINY, *overrides])
 
 
@@ -318,7 +319,7 @@ def test_dt_keeps_its_own_sizes_under_the_offline_study_preset():
     """The CPU study preset sets the recipe's batch (256) and networks (2 x 64); DT stays at TorchRL's."""
     from torchrl_atq.recipes.baselines import algo_settings
 
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(OFFLINE_CONF), version_base="1.3"):
         cfg = compose("offline", overrides=["experiment=cpu_offline_study_medium_replay", "algo=dt"])
     assert cfg.optim.batch_size == 256 and cfg.network.num_cells == 64
     settings = algo_settings(cfg)

@@ -18,6 +18,7 @@ import imageio
 import numpy as np
 import pytest
 import torch
+from conf_dirs import conf_dir
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -34,7 +35,6 @@ from torchrl_atq.recipes.offline import check_offline_config
 from torchrl_atq.recipes.restore import load_policy
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = str(ROOT / "conf")
 
 
 def _load_script(name):
@@ -81,7 +81,7 @@ NOT_WIRED = "the recipe script does not yet pass video=eval_video_path(cfg, run.
 
 
 def _cfg(name, *overrides):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+    with initialize_config_dir(config_dir=conf_dir(name), version_base="1.3"):
         return compose(config_name=name, overrides=list(overrides))
 
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from conf_dirs import ONLINE_CONF
 from hydra import compose, initialize_config_dir
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -189,7 +190,7 @@ def test_online_replay_buffer_keeps_what_the_loss_reads(tmp_path):
         "progress_bar=false",
         "estimator.max_level=3",
     ]
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(ONLINE_CONF), version_base="1.3"):
         summary = script.train(compose("online", overrides=overrides), tmp_path)
     from tensordict import TensorDict
 

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conf_dirs import conf_dir
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from tensordict import TensorDict
@@ -118,7 +119,7 @@ def _script(path):
 
 
 def _train(run_dir, *overrides, script=ONLINE, config="online", base=TINY):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=conf_dir(config), version_base="1.3"):
         cfg = compose(config, overrides=[*base, *overrides])
     return _script(script).train(cfg, run_dir)
 

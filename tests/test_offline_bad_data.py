@@ -11,6 +11,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from conf_dirs import OFFLINE_CONF
 from hydra import compose, initialize_config_dir
 
 from torchrl_atq.recipes.transitions import DatasetError
@@ -65,7 +66,7 @@ def _write(path: Path, fields: dict) -> Path:
 
 
 def _train(path: Path, run_dir: Path):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(OFFLINE_CONF), version_base="1.3"):
         cfg = compose("offline", overrides=[*TINY, f"dataset.path={path}"])
     return offline.train(cfg, run_dir)
 

@@ -10,7 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conf_dirs import OFFLINE_CONF
 from hydra import compose, initialize_config_dir
+from hydra.errors import MissingConfigException
 from tensordict import TensorDict
 from torchrl.objectives import BCLoss, CQLLoss, IQLLoss, TD3BCLoss
 
@@ -23,7 +25,7 @@ from torchrl_atq.recipes.rollouts import collect_episodes, episodes_to_rows
 from torchrl_atq.recipes.writers import write_d4rl_hdf5
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = str(ROOT / "conf")
+CONF = str(OFFLINE_CONF)
 
 pytestmark = pytest.mark.slow
 
@@ -112,7 +114,10 @@ def test_bad_algo_settings_are_refused_with_what_is_accepted(tmp_path):
     ):
         offline.train(_cfg("algo.name=td3"), tmp_path)
     with pytest.raises(ConfigError, match="algo=td3 is an algorithm of the online recipe"):
-        offline.train(_cfg("algo=td3"), tmp_path)  # its conf file composes; the check names the recipe
+        offline.train(_cfg("algo.name=td3"), tmp_path)  # an online algorithm's name: the check names its recipe
+    with pytest.raises(MissingConfigException, match="Could not find 'algo/td3'") as err:
+        _cfg("algo=td3")  # the online algorithms' files are in conf/online/algo/, not in this recipe's dir
+    assert "Available options in 'algo':\n\tatq\n" in str(err.value) and "\tppo" not in str(err.value)
 
 
 @pytest.mark.parametrize(

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conf_dirs import OFFLINE_CONF
 from hydra import compose, initialize_config_dir
 
 from torchrl_atq.recipes.checkpoint import CheckpointError
@@ -24,7 +25,7 @@ from torchrl_atq.recipes.logging import read_scalars
 from torchrl_atq.recipes.transitions import DatasetError
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = str(ROOT / "conf")
+CONF = str(OFFLINE_CONF)
 OBS, ACT = 17, 6  # HalfCheetah-v5
 
 pytestmark = pytest.mark.slow

@@ -1,4 +1,4 @@
-"""The offline data-fraction study (conf/experiment/cpu_offline_study.yaml, ``study.py offline``).
+"""The offline data-fraction study (conf/offline/experiment/cpu_offline_study.yaml, ``study.py offline``).
 
 The slow test runs the preset itself as a tiny ``-m`` sweep through the offline script (joblib, two jobs;
 ATQ, SAC-N and BC x 2 seeds x 2 fractions of a HalfCheetah-v5 file made here, 60 updates, 16-unit

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from conf_dirs import ONLINE_CONF
 from hydra import compose, initialize_config_dir
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
@@ -24,7 +25,7 @@ from torchrl_atq.recipes.envs import env_specs, make_env
 from torchrl_atq.recipes.update import SACUpdate
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = str(ROOT / "conf")
+CONF = str(ONLINE_CONF)
 
 #: what each algorithm needs to run tiny: 50-frame batches for the off-policy ones, 64-frame ones for PPO
 TINY = {

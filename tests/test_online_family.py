@@ -1,4 +1,4 @@
-"""The online recipe's ``loss=sac|crossq|tqc`` (conf/loss/*.yaml): published settings, the models and
+"""The online recipe's ``loss=sac|crossq|tqc`` (conf/online/loss/*.yaml): published settings, the models and
 losses they build, CrossQ's policy delay in the one update step, refusals, and short real runs of every
 new combination (CrossQ and TQC x ATQ and SAC's one-sample term), with an exact resume across CrossQ's
 delayed actor updates."""
@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from conf_dirs import ONLINE_CONF
 from hydra import compose, initialize_config_dir
 from torchrl.data import Bounded
 from torchrl.modules import BatchRenorm1d
@@ -42,7 +43,7 @@ TINY = [
 
 
 def _cfg(*overrides):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(ONLINE_CONF), version_base="1.3"):
         return compose("online", overrides=list(overrides))
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from conf_dirs import ONLINE_CONF
 from hydra import compose, initialize_config_dir
 from hydra.errors import MissingConfigException
 from omegaconf import OmegaConf
@@ -32,7 +33,7 @@ from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED
 from torchrl_atq.scheduler import base_level_for_return
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = ROOT / "conf"
+CONF = ONLINE_CONF
 SCRIPT = ROOT / "sota_scripts" / "atq_sac_online.py"
 PLOT = ROOT / "sota_scripts" / "plot.py"
 

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conf_dirs import ONLINE_CONF
 from hydra import compose, initialize_config_dir
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -153,7 +154,7 @@ class _Probe:
 
 
 def _train(script, run_dir):
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(ONLINE_CONF), version_base="1.3"):
         cfg = compose("online", overrides=TINY)
     return script.train(cfg, run_dir)
 

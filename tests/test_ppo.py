@@ -19,7 +19,7 @@ from torchrl_atq.recipes.algorithms.base import get_algorithm
 from torchrl_atq.recipes.config import Checker
 from torchrl_atq.recipes.envs import make_env
 
-CONF = Path(__file__).resolve().parents[1] / "conf" / "algo"
+CONF = Path(__file__).resolve().parents[1] / "conf" / "online" / "algo"
 ALGOS = {"ppo": ppo, "rpo": rpo}
 SMALL = {"frames_per_batch": 256, "num_epochs": 2, "minibatch_size": 64}
 

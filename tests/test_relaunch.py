@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conf_dirs import ONLINE_CONF
 
 from torchrl_atq.recipes.checkpoint import read_manifest
 from torchrl_atq.recipes.relaunch import LOCK_FILE, RESTARTED_DIR, RunDirError
@@ -250,7 +251,7 @@ def test_online_corrupt_checkpoint_and_another_config_are_refused(tmp_path):
     spec.loader.exec_module(script)
 
     def train(*overrides):
-        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        with initialize_config_dir(config_dir=str(ONLINE_CONF), version_base="1.3"):
             return script.train(compose("online", overrides=[*TINY, *overrides]), run_dir)
 
     run_dir = tmp_path / "run"

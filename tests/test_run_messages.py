@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conf_dirs import conf_dir
 from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
@@ -46,13 +47,12 @@ from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED, EXIT_REFUSED
 from torchrl_atq.recipes.transitions import DatasetError, DatasetNotFoundError
 
 ROOT = Path(__file__).resolve().parents[1]
-CONF = str(ROOT / "conf")
 ONLINE = ROOT / "sota_scripts" / "atq_sac_online.py"
 OFFLINE = ROOT / "sota_scripts" / "atq_sac_offline.py"
 
 
 def _compose(recipe: str, *overrides: str, hydra_config: bool = False):
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+    with initialize_config_dir(config_dir=conf_dir(recipe), version_base="1.3"):
         return compose(recipe, overrides=list(overrides), return_hydra_config=hydra_config)
 
 

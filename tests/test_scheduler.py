@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from conf_dirs import ONLINE_CONF
 from tensordict import TensorDict
 
 from torchrl_atq import ATQSACLoss, BaseLevelScheduler, SobolNormalSampler, base_level_for_return
@@ -246,8 +247,7 @@ def test_return_reference_checkpoint():
 def _online_cfg(overrides):
     from hydra import compose, initialize_config_dir
 
-    conf = Path(__file__).resolve().parents[1] / "conf"
-    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(ONLINE_CONF), version_base="1.3"):
         return compose("online", overrides=list(overrides))
 
 

@@ -12,6 +12,7 @@ import pathlib
 
 import pytest
 import torch
+from conf_dirs import TOY_CONF
 
 from torchrl_atq.analysis import toy
 from torchrl_atq.estimators import (
@@ -28,7 +29,7 @@ Z = 5.0  # standard errors allowed
 def _cfg(tmp_path, *overrides):
     from hydra import compose, initialize_config_dir
 
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(TOY_CONF), version_base="1.3"):
         return compose("toy", overrides=[f"out_dir={tmp_path}", *overrides])
 
 

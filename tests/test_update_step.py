@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from conf_dirs import OFFLINE_CONF, ONLINE_CONF
 from conftest import make_actor, make_batch, make_qvalue
 from hydra import compose, initialize_config_dir
 from torchrl.objectives import SoftUpdate
@@ -116,7 +117,7 @@ def test_bad_arguments():
 
 
 def test_recipe_config_checks_the_precision_keys():
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(ONLINE_CONF), version_base="1.3"):
         cfg = compose("online", overrides=["loss.actor_critic_dtype=int8", "loss.actor_chunk_rows=0"])
     with pytest.raises(ValueError) as err:
         check_online_config(cfg)
@@ -182,7 +183,7 @@ def test_both_recipes_train_through_the_one_update_step(tmp_path, monkeypatch):
     monkeypatch.setattr(SACUpdate, "__call__", counting_update)
     monkeypatch.setattr(torch.optim.Adam, "step", counting_step)
     online, offline, make_dataset = (_script(n) for n in ("atq_sac_online", "atq_sac_offline", "make_dataset"))
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(ONLINE_CONF), version_base="1.3"):
         online_cfg = compose(
             "online",
             overrides=[
@@ -192,8 +193,9 @@ def test_both_recipes_train_through_the_one_update_step(tmp_path, monkeypatch):
                 *("eval.interval_frames=0", "checkpoint.interval_frames=0", "progress_bar=false"),
             ],
         )
-        data = tmp_path / "data.hdf5"
-        make_dataset.main(["random", "--env", "HalfCheetah-v5", "--steps", "300", "--out", str(data), "--seed", "1"])
+    data = tmp_path / "data.hdf5"
+    make_dataset.main(["random", "--env", "HalfCheetah-v5", "--steps", "300", "--out", str(data), "--seed", "1"])
+    with initialize_config_dir(config_dir=str(OFFLINE_CONF), version_base="1.3"):
         offline_cfg = compose(
             "offline",
             overrides=[
@@ -217,7 +219,7 @@ def test_a_resume_cannot_change_the_actor_term_precision():
     critics are called and chunked is not (same values)."""
     from torchrl_atq.recipes.config import resume_metadata
 
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(ONLINE_CONF), version_base="1.3"):
         cfg = compose("online", overrides=["loss.actor_critic_dtype=bfloat16", "loss.actor_chunk_rows=1024"])
     meta = resume_metadata(cfg, {"obs_dim": 3, "action_dim": 1})
     assert meta["loss.actor_critic_dtype"] == "bfloat16"
@@ -252,7 +254,7 @@ def test_compiled_update_follows_the_eager_one(scope, backend):
 def test_bad_compile_arguments():
     with pytest.raises(ValueError, match="compile_scope must be one of 'loss', 'update', got 'step'"):
         SACUpdate(_loss(), compile=True, compile_scope="step")
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(ONLINE_CONF), version_base="1.3"):
         cfg = compose("online", overrides=["compile.scope=all", "compile.backend=fast", "compile.compile=1"])
     with pytest.raises(ValueError) as err:
         check_online_config(cfg)
@@ -265,7 +267,7 @@ def test_bad_compile_arguments():
         assert expected in str(err.value)
     from torchrl_atq.recipes.offline import check_offline_config
 
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(OFFLINE_CONF), version_base="1.3"):
         cfg = compose("offline", overrides=["compile.scope=all"])
     with pytest.raises(ValueError, match="compile.scope must be one of 'loss', 'update', got 'all'"):
         check_offline_config(cfg)
@@ -276,7 +278,7 @@ def test_compiling_a_shared_point_estimator_warns_and_sac_does_not():
 
     from torchrl_atq.recipes.factories import make_update
 
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+    with initialize_config_dir(config_dir=str(ONLINE_CONF), version_base="1.3"):
         atq = compose("online", overrides=["estimator=atq", "compile.compile=true"])
         sac = compose("online", overrides=["estimator=sac", "compile.compile=true"])
     with pytest.warns(UserWarning, match=r"compiled ATQ / QMC update was never faster than the eager one"):

@@ -5,10 +5,10 @@
 #   python sota_scripts/atq_sac_offline.py dataset=local_halfcheetah_medium dataset.fraction=0.1
 #   python sota_scripts/atq_sac_offline.py -m experiment=data_fraction
 #   python sota_scripts/atq_sac_offline.py algo=cql      # or iql, bc, sac_n: the paper's baselines
-# The algorithm group (conf/algo/*.yaml): atq and sac_n are the SAC-N backbone with the actor term of
+# The algorithm group (conf/offline/algo/*.yaml): atq and sac_n are the SAC-N backbone with the actor term of
 # the estimator group (atq sets estimator=atq, sac_n estimator=sac; any estimator kind can be given),
 # cql / iql / bc are TorchRL's CQLLoss / IQLLoss / BCLoss with their published (CORL) settings.
-# The estimator group is the online recipe's (conf/estimator/*.yaml); it reads env.beta and
+# The estimator group is shared with the online recipe (conf/shared/estimator/*.yaml); it reads env.beta and
 # env.max_level, which here come from the dataset config.
 defaults:
   - dataset: halfcheetah_medium
@@ -64,7 +64,7 @@ loss:
   # rows per chunk of that evaluation: auto (CPU: 8192 exact, 16384 bf16/fp16; one chunk elsewhere), null or an int
   actor_chunk_rows: auto
 
-compile:              # torch.compile of the loss (scope loss) or of the whole update: see conf/online.yaml
+compile:              # torch.compile of the loss (scope loss) or of the whole update: see conf/online/online.yaml
   compile: false
   scope: loss
   compile_mode: default
@@ -74,7 +74,7 @@ eval:
   interval_updates: 10_000       # deterministic rollouts every this many updates (0: only at the end)
   episodes: 5
   final_episodes: 10             # the paper's Table 1 used 100
-  # envs stepped side by side, one policy call on all per step (as conf/online.yaml); 1: one env,
+  # envs stepped side by side, one policy call on all per step (as conf/online/online.yaml); 1: one env,
   # episode after episode (the CPU studies' setting)
   num_envs: ${eval.episodes}
   max_steps: 1000

@@ -4,20 +4,20 @@
 #   python sota_scripts/atq_sac_online.py env=hopper estimator=sac seed=1
 #   python sota_scripts/atq_sac_online.py experiment=quickstart
 #   python sota_scripts/atq_sac_online.py algo=td3 estimator=sac      # or ddpg, ppo, rpo: Figure 2's baselines
-# The algorithm group (conf/algo/*.yaml; torchrl_atq/recipes/algorithms/): sac (the default) is the SAC family,
+# The algorithm group (conf/online/algo/*.yaml; torchrl_atq/recipes/algorithms/): sac (the default) is the SAC family,
 # whose critic loss is the loss group's and whose actor term is the estimator group's (estimator=atq: ATQ-SAC);
 # td3 / ddpg / ppo / rpo are TorchRL's TD3Loss / DDPGLoss / ClipPPOLoss with their published settings.
 defaults:
   - env: halfcheetah
   - estimator: atq
   - _self_
-  - loss: sac                    # sac | crossq | tqc (conf/loss/*.yaml: each loss's published settings)
+  - loss: sac                    # sac | crossq | tqc (conf/online/loss/*.yaml: each loss's published settings)
   - algo: sac                    # sac | td3 | ddpg | ppo | rpo
   - optional experiment: null
 
 seed: 0
 # the run's name in run dirs and sweep subdirs: the estimator for the SAC family, the algorithm's name
-# otherwise (conf/algo/*.yaml set it); naming only, so a resumed run may change it
+# otherwise (conf/online/algo/*.yaml set it); naming only, so a resumed run may change it
 run_label: ${estimator.kind}
 device: null          # null/auto: CUDA when available, else CPU
 num_threads: 1        # torch.set_num_threads on CPU (1 was fastest on a loaded 2-core machine); null leaves torch's default

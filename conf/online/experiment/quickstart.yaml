@@ -3,7 +3,7 @@
 # costs about linear in points x batch on a CPU, so the paper's M=10 is a GPU setting). It reaches
 # the solved level (mean deterministic eval return >= -200 over 20 episodes) in 7k-9k frames with
 # both ATQ and SAC; measured per seed in README.md and docs/results/online_quickstart.md.
-# The base level: conf/env/pendulum.yaml sets return_reference=-1600 and beta=0.0007, so eq. 11 on
+# The base level: conf/shared/env/pendulum.yaml sets return_reference=-1600 and beta=0.0007, so eq. 11 on
 # R - R_ref moves b from 3 (random policy, R ~ -1500) to 1 (R > -610) as the return rises.
 # Smaller than the paper's SAC (64x64 networks, batch 128) so that an update costs ~16 ms (SAC) to
 # ~24 ms (ATQ, 16 points) on a loaded 2-core CPU instead of ~40 / ~130 ms at 256x256, batch 256.

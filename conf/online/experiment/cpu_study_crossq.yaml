@@ -5,7 +5,7 @@
 #   python sota_scripts/study.py aggregate runs/cpu_study_crossq/HalfCheetah-v5/<stamp> --out docs/results --csv crossq_study.csv
 #   python sota_scripts/study.py resume runs/cpu_study_crossq/HalfCheetah-v5/<stamp> | xargs -d '\n' -P 2 -I{} sh -c '{}'
 #
-# CrossQ's published settings (conf/loss/crossq.yaml: no target networks, BatchRenorm critics with
+# CrossQ's published settings (conf/online/loss/crossq.yaml: no target networks, BatchRenorm critics with
 # momentum 0.01, lr 1e-3 with Adam betas (0.5, 0.999), the actor updated every 3rd update) with the CPU
 # study's sizes instead of the paper's (cpu_study_halfcheetah.yaml): 64x64 actor AND critics (the paper:
 # critics 2 x 2048, actor 2 x 256), batch 128 (the paper: 256), 5k random frames, alpha_lr 1e-3. The same

@@ -1,11 +1,11 @@
 # @package _global_
 # Fig. 2 (and Fig. 6, points per update, from the ATQ and SAC runs): ATQ-SAC vs SAC, TD3, DDPG, PPO and RPO on
-# six MuJoCo tasks, 3 seeds, 1M frames each, the paper's settings (Table 2: M=10, beta per task from conf/env).
+# six MuJoCo tasks, 3 seeds, 1M frames each, the paper's settings (Table 2: M=10, beta per task from conf/shared/env).
 # 6 tasks x 6 arms x 3 seeds = 108 runs, one SLURM array (docs/online.md, "Run on a cluster"):
 #   python sota_scripts/atq_sac_online.py -m experiment=fig2 hydra/launcher=slurm hydra.sweep.dir=runs/fig2
-# The grid is not a product of algo and estimator, so it sweeps the arm group (conf/arm/*.yaml), each arm one
+# The grid is not a product of algo and estimator, so it sweeps the arm group (conf/online/arm/*.yaml), each arm one
 # (algo, estimator) pair: sac = algo=sac estimator=sac, atq = algo=sac estimator=atq, and td3, ddpg, ppo, rpo
-# = that algorithm with no estimator. Each algorithm's own settings are its conf/algo file's: TD3 and DDPG run
+# = that algorithm with no estimator. Each algorithm's own settings are its conf/online/algo file's: TD3 and DDPG run
 # at the recipe's sizes (256x256, batch 256, 25k random frames, as SAC); PPO and RPO at theirs (64x64 tanh,
 # 2048-frame batches: their run ends at the last whole batch, 999,424 frames, and is evaluated at the first
 # batch end eval.interval_frames after the last evaluation: 10240, 20480, ..., 993,280, then at 999,424).

@@ -1,6 +1,6 @@
 # @package _global_
 # The published-reference check of PPO and RPO (docs/results/online_baselines_reference.md): Hopper-v5, 1M frames
-# at PPO's own settings (conf/algo/ppo.yaml: TorchRL's sota PPO, 2048-frame batches, 64 x 64 tanh), against
+# at PPO's own settings (conf/online/algo/ppo.yaml: TorchRL's sota PPO, 2048-frame batches, 64 x 64 tanh), against
 # CleanRL's ppo_continuous_action (Hopper-v4, 1M steps, 3 seeds: 2383, its training episodes' return).
 # RPO beside it with CleanRL's alpha 0.5; CleanRL's RPO docs suggest alpha 0.01 for Hopper (algo.rpo_alpha=0.01).
 # The run trains 488 whole batches (999,424 frames), as CleanRL's num_iterations; deterministic evaluations
