@@ -16,7 +16,7 @@ expected), RMSE per estimator, distance to the optimum at the end.
 
 Run::
 
-    python sota_scripts/toy.py                       # defaults of conf/toy.yaml, a few seconds
+    python sota_scripts/toy.py                       # defaults of conf/toy/toy.yaml, a few seconds
     python sota_scripts/toy.py steps=200 lr=0.02 seeds=[0,1,2,3,4,5,6,7] out_dir=runs/toy
 """
 

@@ -1,7 +1,7 @@
 """The offline recipe's algorithm names and factories by name, over the registry of
 :mod:`torchrl_atq.recipes.algorithms` (one module per algorithm there; these names stay for callers).
 
-``algo=`` (``conf/algo/*.yaml``) picks the algorithm:
+``algo=`` (``conf/offline/algo/*.yaml``) picks the algorithm:
 
 * ``atq``, ``sac_n``: the SAC-N backbone, :class:`~torchrl_atq.loss.ATQSACLoss` with the actor term of
   the estimator group (``sac_n``: ``estimator=sac``, exactly TorchRL's SACLoss with N critics);
@@ -99,7 +99,7 @@ def algo_settings(cfg) -> dict:
 
 
 def make_baseline_loss(cfg, actor, qvalue, *, obs_dim: int | None = None, device: torch.device | str = "cpu"):
-    """The loss of ``cfg.algo.name``, with the settings of ``cfg.algo`` (``conf/algo/<name>.yaml``) and
+    """The loss of ``cfg.algo.name``, with the settings of ``cfg.algo`` (``conf/<recipe>/algo/<name>.yaml``) and
     the recipe's shared values (:func:`algo_common`)."""
     algorithm = get_algorithm(str(cfg.algo.name))
     return algorithm.make_loss(algo_settings(cfg), actor, qvalue, algo_common(cfg, obs_dim=obs_dim, device=device))

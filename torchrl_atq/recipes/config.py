@@ -234,7 +234,7 @@ def check_run_config(cfg, c: Checker) -> None:
     check_logger_backend(c, cfg.logger.backend)
 
 
-#: the online recipe's ``loss=`` choices (conf/loss/*.yaml)
+#: the online recipe's ``loss=`` choices (conf/online/loss/*.yaml)
 FAMILY_LOSSES = ("sac", "crossq", "tqc")
 
 
@@ -278,7 +278,7 @@ def check_family_loss_config(cfg, c: Checker) -> None:
 
 
 def check_online_algo_config(cfg, c: Checker):
-    """The online ``algo`` group: a registered online algorithm (``conf/algo/<name>.yaml``), the
+    """The online ``algo`` group: a registered online algorithm (``conf/online/algo/<name>.yaml``), the
     estimator only where its actor term is SAC's, the ``loss`` group's CrossQ / TQC only with
     ``algo=sac``, no setting of another algorithm, and the algorithm's own checks. Returns the
     :class:`~torchrl_atq.recipes.algorithms.base.Algorithm` (``None`` when the name is not one)."""
@@ -436,7 +436,7 @@ def check_schedule_config(cfg, c: Checker, unit: str) -> None:
 
 
 def check_online_config(cfg) -> None:
-    """Check every value of the online recipe's config (``conf/online.yaml``); raise one
+    """Check every value of the online recipe's config (``conf/online/online.yaml``); raise one
     :class:`ConfigError` listing all problems."""
     c = Checker()
     check_run_config(cfg, c)

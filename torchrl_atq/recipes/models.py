@@ -40,7 +40,7 @@ __all__ = [
     "shared_point_settings",
 ]
 
-#: the online recipe's ``loss=`` choices (conf/loss/*.yaml)
+#: the online recipe's ``loss=`` choices (conf/online/loss/*.yaml)
 LOSS_NAMES = ("sac", "crossq", "tqc", "edac")  # edac: the offline recipe's algo=edac
 
 ACTIVATIONS = {

@@ -54,7 +54,7 @@ FEEDS = ("eval", "dataset")
 
 
 def check_dataset_config(ds, c: Checker) -> None:
-    """Check a ``dataset`` node (see ``conf/dataset/*.yaml``)."""
+    """Check a ``dataset`` node (see ``conf/offline/dataset/*.yaml``)."""
     if not c.choice("dataset.source", ds.get("source"), SOURCES):
         return
     source = ds.get("source")
@@ -78,12 +78,12 @@ def check_dataset_config(ds, c: Checker) -> None:
 
 
 def check_algo_config(cfg, c: Checker) -> None:
-    """``algo`` (``conf/algo/*.yaml``): a registered algorithm (:mod:`torchrl_atq.recipes.algorithms`)
+    """``algo`` (``conf/offline/algo/*.yaml``): a registered algorithm (:mod:`torchrl_atq.recipes.algorithms`)
     with valid settings. One whose actor term is not SAC's reparameterized one refuses any estimator
     but ``sac``; the SAC-N backbone, CQL and EDAC take any (``estimator=atq``: the ATQ actor term)."""
     algo = cfg.get("algo")
     if algo is None:
-        c.fail(f"algo is missing: choose one of {', '.join(OFFLINE_ALGOS)} (algo=<name>, conf/algo/).")
+        c.fail(f"algo is missing: choose one of {', '.join(OFFLINE_ALGOS)} (algo=<name>, conf/offline/algo/).")
         return
     if not c.choice("algo.name", algo.get("name"), OFFLINE_ALGOS):
         from torchrl_atq.recipes.algorithms import ONLINE_ALGORITHMS
@@ -107,7 +107,7 @@ def check_algo_config(cfg, c: Checker) -> None:
 
 
 def check_offline_config(cfg) -> None:
-    """Check every value of ``conf/offline.yaml``; raise one :class:`ConfigError` listing all problems."""
+    """Check every value of ``conf/offline/offline.yaml``; raise one :class:`ConfigError` listing all problems."""
     c = Checker()
     check_run_config(cfg, c)
     check_dataset_config(cfg.dataset, c)

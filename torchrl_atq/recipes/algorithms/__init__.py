@@ -1,4 +1,4 @@
-"""The recipes' algorithms, one module each; ``algo=<name>`` (``conf/algo/<name>.yaml``) picks one.
+"""The recipes' algorithms, one module each; ``algo=<name>`` (``conf/<recipe>/algo/<name>.yaml``) picks one.
 
 Each module registers an :class:`~torchrl_atq.recipes.algorithms.base.Algorithm` in its recipe's registry
 (:data:`ALGORITHMS`: the offline recipe's, :data:`ONLINE_ALGORITHMS`: the online one's): its loss, its

@@ -16,7 +16,7 @@ RECIPES = ("offline", "online")
 
 @dataclass(frozen=True)
 class Algorithm:
-    """One algorithm of a recipe: ``conf/algo/<name>.yaml`` plus a module of
+    """One algorithm of a recipe: ``conf/<recipe>/algo/<name>.yaml`` plus a module of
     :mod:`torchrl_atq.recipes.algorithms` that registers one of these.
 
     Every field is plain data or a function of plain settings: the factories read the config and
@@ -55,7 +55,7 @@ class Algorithm:
         recipe: ``"offline"`` (default) or ``"online"``: the registry it joins.
         make_exploration: online, off-policy: ``(settings, actor, action_spec, device) -> policy``, the
             collector's policy (e.g. a deterministic actor plus Gaussian noise); ``None``: the actor.
-        settings: the keys of its ``algo`` node besides ``name`` (``conf/algo/<name>.yaml``); the online
+        settings: the keys of its ``algo`` node besides ``name`` (``conf/<recipe>/algo/<name>.yaml``); the online
             recipe refuses others (``+algo.exploration_noise=0.1`` with ``algo=sac``) and says whose they are.
         make_learner: online, on-policy: ``(settings, loss, common) -> learner``, which trains on each
             collected batch itself (``learner.frames_per_batch``, ``learner.learn(batch) -> dict``,

@@ -425,7 +425,7 @@ def make_learner(settings, loss, common) -> PPOLearner:
     return PPOLearner(loss, **learner_kwargs(settings, common))
 
 
-#: ``conf/algo/ppo.yaml``'s settings (TorchRL's sota-implementations/ppo defaults)
+#: ``conf/online/algo/ppo.yaml``'s settings (TorchRL's sota-implementations/ppo defaults)
 DEFAULTS: dict[str, Any] = {
     "name": "ppo",
     "frames_per_batch": 2048,

@@ -1,6 +1,6 @@
 """``algo=sac_n`` and ``algo=atq``: the SAC-N backbone (An et al. 2021; CORL's sac_n.py), N critics and
 the min over the ensemble, with the actor term of the estimator group. ``algo=atq`` is kept as the
-name of SAC-N with ``estimator=atq`` (the paper's offline method; conf/algo/atq.yaml sets it)."""
+name of SAC-N with ``estimator=atq`` (the paper's offline method; conf/offline/algo/atq.yaml sets it)."""
 
 from __future__ import annotations
 
