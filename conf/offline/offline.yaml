@@ -15,7 +15,7 @@ defaults:
   - estimator: atq
   - _self_
   - algo: atq
-  - optional experiment: null
+  - experiment: null
 
 seed: 0
 device: null          # null/auto: CUDA when available, else CPU

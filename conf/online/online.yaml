@@ -13,7 +13,7 @@ defaults:
   - _self_
   - loss: sac                    # sac | crossq | tqc (conf/online/loss/*.yaml: each loss's published settings)
   - algo: sac                    # sac | td3 | ddpg | ppo | rpo
-  - optional experiment: null
+  - experiment: null
 
 seed: 0
 # the run's name in run dirs and sweep subdirs: the estimator for the SAC family, the algorithm's name
