@@ -3,7 +3,7 @@
 # U(-rpo_alpha, rpo_alpha) when the stored actions are evaluated again in the update (not at collection,
 # not at evaluation), rpo_alpha 0.5 as CleanRL. CleanRL notes that rpo_alpha 0.01 suits Hopper better
 # than 0.5 (algo.rpo_alpha=0.01).
-# Every other setting is conf/online/algo/ppo.yaml's, TorchRL's sota-implementations/ppo defaults, with its
+# Every other setting is conf/algo/ppo.yaml's, TorchRL's sota-implementations/ppo defaults, with its
 # deviations. Deviations from CleanRL's script, which are its PPO's differences from TorchRL's:
 #  - TorchRL's PPO settings: critic coefficient 0.25 (CleanRL 0.5), no value clipping (CleanRL clips),
 #    no gradient clipping (CleanRL 0.5), no reward normalization (CleanRL normalizes and clips rewards),

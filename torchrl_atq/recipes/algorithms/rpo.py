@@ -79,7 +79,7 @@ def make_learner(settings, loss, common) -> ppo.PPOLearner:
     return ppo.PPOLearner(loss, perturbation=noise, **ppo.learner_kwargs(settings, common))
 
 
-#: ``conf/online/algo/rpo.yaml``'s settings: PPO's and ``rpo_alpha``
+#: ``conf/algo/rpo.yaml``'s settings: PPO's and ``rpo_alpha``
 DEFAULTS = {**ppo.DEFAULTS, "name": "rpo", "rpo_alpha": 0.5}
 
 
