@@ -48,6 +48,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from torchrl_atq.analysis.runs import BOOKKEEPING_KEYS, AnalysisError, read_run, record_path, settings_of
 from torchrl_atq.analysis.runs import find_runs as _find_run_dirs
@@ -984,18 +985,41 @@ def save_records(sweep: Path, out: Path) -> list[Path]:
 
 def _relocate_multirun(text: str, sweep: Path) -> str:
     """Hydra's ``multirun.yaml`` of a sweep without the machine's paths: the sweep dir as the provenance
-    names it, the launch's working dir as ``.`` and its config dir as ``conf``.
+    names it (also where the sweep dir was moved after its launch: the ``hydra.sweep.dir`` it recorded),
+    the launch's working dir as ``.`` and its config dir as ``conf``.
 
     Examples:
         >>> print(_relocate_multirun("dir: /m/runs/s\\ncwd: /m/repo\\n- path: /m/repo/conf", Path("/m/runs/s")))
         dir: runs/s
         cwd: .
         - path: conf
+        >>> moved = "hydra:\\n  sweep:\\n    dir: /m/runs/old\\n  overrides:\\n  - hydra.sweep.dir=/m/runs/old\\n"
+        >>> print(_relocate_multirun(moved, Path("/m/runs/s")), end="")
+        hydra:
+          sweep:
+            dir: runs/s
+          overrides:
+          - hydra.sweep.dir=runs/s
     """
     source = record_path(sweep)
-    text = text.replace(str(Path(sweep).resolve()), source if not Path(source).is_absolute() else f"runs/{sweep.name}")
+    name = source if not Path(source).is_absolute() else f"runs/{sweep.name}"
+    launched = _recorded_sweep_dir(text)
+    for path in dict.fromkeys([str(Path(sweep).resolve()), launched]):
+        if path and Path(path).is_absolute():
+            text = text.replace(path, name)
     text = re.sub(r"(cwd: )/\S+", r"\1.", text)
     return re.sub(r"(- path: )/\S+/conf\b", r"\1conf", text)
+
+
+def _recorded_sweep_dir(text: str) -> str | None:
+    """The ``hydra.sweep.dir`` a ``multirun.yaml`` recorded at launch (``None`` if it has none)."""
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return None
+    sweep = ((doc or {}).get("hydra") or {}).get("sweep") if isinstance(doc, dict) else None
+    value = sweep.get("dir") if isinstance(sweep, dict) else None
+    return str(value) if value else None
 
 
 def _relocate_summary(path: Path, dest: Path) -> None:

@@ -6,7 +6,7 @@
 # The actor is CleanRL's: a Normal in action space (distribution: normal), its samples clipped to the
 # action bounds by the env, its mean clipped at evaluation. (With PPO's TanhNormal, distribution:
 # tanh_normal, the noise lands on the pre-tanh mean and a Hopper run collapsed once the scale grew to ~2.)
-# Every other setting is conf/algo/ppo.yaml's, TorchRL's sota-implementations/ppo defaults, with its
+# Every other setting is conf/online/algo/ppo.yaml's, TorchRL's sota-implementations/ppo defaults, with its
 # deviations. Deviations from CleanRL's script, which are its PPO's differences from TorchRL's:
 #  - TorchRL's PPO settings: critic coefficient 0.25 (CleanRL 0.5), no value clipping (CleanRL clips),
 #    no gradient clipping (CleanRL 0.5), no reward normalization (CleanRL normalizes and clips rewards),

@@ -87,7 +87,7 @@ def make_learner(settings, loss, common) -> ppo.PPOLearner:
     return ppo.PPOLearner(loss, perturbation=noise, **ppo.learner_kwargs(settings, common))
 
 
-#: ``conf/algo/rpo.yaml``'s settings: PPO's with CleanRL's Normal actor, and ``rpo_alpha``
+#: ``conf/online/algo/rpo.yaml``'s settings: PPO's with CleanRL's Normal actor, and ``rpo_alpha``
 DEFAULTS = {**ppo.DEFAULTS, "name": "rpo", "distribution": "normal", "rpo_alpha": 0.5}
 
 
