@@ -8,7 +8,7 @@ scheduler, the replay buffer of ``replay_buffer.size`` transitions with the entr
 stores), fills the buffer with ``--transitions`` rows (a real rollout of random actions, repeated),
 and times:
 
-* ``save_s``: the recipe's checkpoint (:class:`torchrl_atq.recipes.checkpoint.Checkpointer`, what a
+* ``save_s``: the recipe's checkpoint (:class:`torchrl_atq.recipes.run.checkpoint.Checkpointer`, what a
   stopped run writes before it exits; it flushes its files to the disk before it returns), then
   ``sync_s``: an ``os.sync()`` after it (what the save left in the page cache);
 * ``load_s``: loading it into a new buffer and new modules, as a resumed or requeued run does; the
@@ -68,7 +68,6 @@ def _du(path: Path) -> int:
 
 
 def _build(cfg):
-    from torchrl_atq.recipes.envs import env_specs, make_env
     from torchrl_atq.recipes.factories import (
         make_loss_module,
         make_models,
@@ -76,6 +75,7 @@ def _build(cfg):
         make_scheduler,
         make_update,
     )
+    from torchrl_atq.recipes.training.envs import env_specs, make_env
 
     env = make_env(cfg.env.name)
     specs = env_specs(env)
@@ -89,9 +89,9 @@ def measure_task(task: str, transitions: int, scratch: Path) -> dict:
     """One task, in this process: fill, save, sync, load, compare."""
     from hydra import compose, initialize_config_dir
 
-    from torchrl_atq.recipes.checkpoint import Checkpointer
     from torchrl_atq.recipes.config import resume_metadata
     from torchrl_atq.recipes.factories import replay_keys
+    from torchrl_atq.recipes.run.checkpoint import Checkpointer
 
     torch.set_num_threads(1)
     with initialize_config_dir(config_dir=str(ROOT / "conf" / "online"), version_base=None):

@@ -7,12 +7,12 @@ Three integrands ``h(x)`` (the gradient of an actor objective at one normal poin
     ``sigma = 5``, ``d = 2``, at ``phi = (-4, 6)``. The exact gradient ``-2 (phi - 1)`` is the reference.
 ``random``
     :class:`torchrl_atq.loss.ATQSACLoss`'s actor loss, differentiated w.r.t. the actor parameters,
-    for a TanhNormal actor and two critics at random initialisation (``recipes.models`` MLPs),
+    for a TanhNormal actor and two critics at random initialisation (``recipes.training.models`` MLPs),
     averaged over ``--states`` states of a MuJoCo task (``--env``, Hopper-v5 by default: ``d = 3``)
     collected by a uniformly random policy.
 ``trained``
     The same for a trained actor and critics: those of a checkpoint of the online (or offline)
-    recipe, ``--checkpoint <run dir>`` (rebuilt by :func:`torchrl_atq.recipes.restore.load_loss`;
+    recipe, ``--checkpoint <run dir>`` (rebuilt by :func:`torchrl_atq.recipes.trained_models.load_loss`;
     the task is the checkpoint's), e.g. of
     ``python sota_scripts/atq_sac_online.py experiment=quickstart estimator=sac``. Measured only
     with ``--checkpoint``; the printed header and the CSV name the checkpoint.
@@ -273,7 +273,7 @@ def parse_args(argv=None):
             "hydra.run.dir=outputs/online_quick, then --checkpoint outputs/online_quick"
         )
     if args.checkpoint:
-        from torchrl_atq.recipes.restore import read_recipe_checkpoint
+        from torchrl_atq.recipes.trained_models import read_recipe_checkpoint
 
         env = read_recipe_checkpoint(args.checkpoint).env_id
         if args.env not in (None, env):  # the states must come from the checkpoint's task

@@ -1,13 +1,13 @@
-"""Cost per update of the loops' finite check (:class:`torchrl_atq.recipes.finite.FiniteCheck`).
+"""Cost per update of the loops' finite check (:class:`torchrl_atq.recipes.run.finite.FiniteCheck`).
 
 The online and offline loops check every update's loss terms (and gradient norms, where clipping
 computes them) for NaN / inf. On the CPU each update is checked at once (``every=1``: a few small
 reductions and one read of their result); on another device a flag is kept on the device and read
-every :data:`~torchrl_atq.recipes.finite.DEVICE_CHECK_EVERY` updates (``every=100``), so that the
+every :data:`~torchrl_atq.recipes.run.finite.DEVICE_CHECK_EVERY` updates (``every=100``), so that the
 check adds no host sync per update. This measures, per configuration:
 
 * ``check_us``: the check alone, called on one update's output (median over calls);
-* ``update_ms``: one full SAC update (:class:`~torchrl_atq.recipes.update.SACUpdate`, gradient
+* ``update_ms``: one full SAC update (:class:`~torchrl_atq.recipes.training.update.SACUpdate`, gradient
   clipping on, so the two norms are checked too) and ``with_check_ms``: the update followed by the
   check, timed in interleaved rounds (medians), and the check's share of the update.
 
@@ -35,9 +35,9 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded
 
-from torchrl_atq.recipes.finite import FiniteCheck
-from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
-from torchrl_atq.recipes.update import SACUpdate
+from torchrl_atq.recipes.run.finite import FiniteCheck
+from torchrl_atq.recipes.training.models import make_atq_loss, make_sac_models
+from torchrl_atq.recipes.training.update import SACUpdate
 
 OBS, ACT = 17, 6
 

@@ -84,7 +84,7 @@ stopped_run online_gpu_memmap "$RUN_S" "${ONLINE[@]}" device="$DEVICE" replay_bu
 
 run load_on_cpu 30 env CUDA_VISIBLE_DEVICES= python - "$RUN" <<'PY' || status=1
 import sys, torch
-from torchrl_atq.recipes.restore import load_actor
+from torchrl_atq.recipes.trained_models import load_actor
 actor, checkpoint = load_actor(sys.argv[1])
 print("loaded", checkpoint.path, "on", next(actor.parameters()).device, "cuda visible:", torch.cuda.is_available())
 PY
@@ -117,7 +117,7 @@ stopped_run offline_gpu 45 python sota_scripts/atq_sac_offline.py dataset=local_
   eval.interval_updates=$((UPDATES / 2)) eval.episodes=1 eval.final_episodes=1 eval.max_steps=200 \
   checkpoint.interval_updates=$((UPDATES / 2)) progress_bar=false hydra.run.dir="$OUT/offline_atq" || status=1
 run offline_load_on_cpu 25 env CUDA_VISIBLE_DEVICES= python -c \
-  "import sys; from torchrl_atq.recipes.restore import load_actor; load_actor(sys.argv[1]); print('loaded')" \
+  "import sys; from torchrl_atq.recipes.trained_models import load_actor; load_actor(sys.argv[1]); print('loaded')" \
   "$OUT/offline_atq" || status=1
 
 run update_cost 75 python benchmarks/update_cost.py --device "$DEVICE" --critics 2 10 --points $POINTS \

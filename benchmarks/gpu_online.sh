@@ -35,7 +35,7 @@ done
 python - "$OUT" <<'PY'
 import json, sys
 from pathlib import Path
-from torchrl_atq.recipes.logging import read_scalars
+from torchrl_atq.recipes.run.logging import read_scalars
 out = Path(sys.argv[1])
 print(f"{'estimator':10s} {'frames':>8s} {'updates':>8s} {'updates/s':>10s} {'points/upd':>10s}  eval returns (frames: return)")
 for est in ("atq", "sac"):

@@ -22,8 +22,8 @@ import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded
 
-from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
-from torchrl_atq.recipes.update import SACUpdate
+from torchrl_atq.recipes.training.models import make_atq_loss, make_sac_models
+from torchrl_atq.recipes.training.update import SACUpdate
 
 PROJECT = str(Path(__file__).resolve().parents[1] / "torchrl_atq")
 

@@ -137,7 +137,7 @@ class _FirstCallsApart:
 def run_recipe(arm: str, args, work: Path, profile: bool = False) -> dict:
     from hydra import compose, initialize_config_dir
 
-    from torchrl_atq.recipes.run_context import RunContext
+    from torchrl_atq.recipes.run.run_context import RunContext
 
     spec = importlib.util.spec_from_file_location(f"atq_sac_online_{arm}", ROOT / "sota_scripts" / "atq_sac_online.py")
     script = importlib.util.module_from_spec(spec)

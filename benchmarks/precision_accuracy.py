@@ -108,7 +108,7 @@ def main(argv=None):
         p.error("the trained part needs --checkpoint <run dir>")
     if args.env is None:
         if args.checkpoint:
-            from torchrl_atq.recipes.restore import load_loss
+            from torchrl_atq.recipes.trained_models import load_loss
 
             args.env = load_loss(args.checkpoint)[1].setting("env.name")
         else:

@@ -1,5 +1,5 @@
 """Cost of one full SAC update: plain PyTorch, TorchRL's SACLoss, and the recipes' update step
-(:class:`torchrl_atq.recipes.update.SACUpdate`) with SAC and with ATQSACLoss at n shared points,
+(:class:`torchrl_atq.recipes.training.update.SACUpdate`) with SAC and with ATQSACLoss at n shared points,
 in fp32 and bf16 (``actor_critic_dtype``), for 2 and 10 critics, plus the matmul ceiling.
 
 A full update = loss forward + backward + Adam step + soft target update, batch --batch states,
@@ -45,7 +45,7 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import SACLoss, SoftUpdate
 
 from torchrl_atq import ATQSACLoss, SobolNormalSampler
-from torchrl_atq.recipes.update import SACUpdate
+from torchrl_atq.recipes.training.update import SACUpdate
 
 OBS, ACT, CELLS = 17, 6, 256
 

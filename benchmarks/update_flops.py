@@ -1,6 +1,6 @@
 """Matrix-multiply FLOPs per update of the recipe's SAC, ATQ and QMC updates, counted, not estimated.
 
-Every ``mm`` / ``addmm`` / ``bmm`` / ``baddbmm`` that one :class:`~torchrl_atq.recipes.update.SACUpdate`
+Every ``mm`` / ``addmm`` / ``bmm`` / ``baddbmm`` that one :class:`~torchrl_atq.recipes.training.update.SACUpdate`
 dispatches (forward, backward, all critics, targets) is counted with its shapes, over ``--updates``
 updates on random batches at the CPU-study sizes (HalfCheetah-v5: 17 observations, 6 actions; 64x64
 networks, batch 128, 2 critics), and the mean is printed with the mean number of evaluated points.
@@ -22,8 +22,8 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torchrl.data import Bounded
 from update_cost import ACT, OBS, make_batch  # the cost benchmark's random batches, same sizes
 
-from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
-from torchrl_atq.recipes.update import SACUpdate
+from torchrl_atq.recipes.training.models import make_atq_loss, make_sac_models
+from torchrl_atq.recipes.training.update import SACUpdate
 
 #: the estimators counted: name -> make_atq_loss keywords (M=5 as the CPU-study presets)
 ARMS = {

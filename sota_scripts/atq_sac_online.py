@@ -28,15 +28,12 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from torchrl_atq.recipes.checkpoint import GracefulInterrupt, get_rng_state, set_rng_state
 from torchrl_atq.recipes.config import (
     ONLINE_METADATA_DEFAULTS,
     check_online_config,
     resolve_device,
     resume_metadata,
 )
-from torchrl_atq.recipes.envs import env_specs, make_env
-from torchrl_atq.recipes.evaluation import eval_video_path, evaluate
 from torchrl_atq.recipes.factories import (
     make_collector,
     make_eval_env,
@@ -51,15 +48,18 @@ from torchrl_atq.recipes.factories import (
     online_algorithm,
     replay_keys,
 )
-from torchrl_atq.recipes.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar, RunEstimate
-from torchrl_atq.recipes.resources import check_buffer_fits, transition_bytes
-from torchrl_atq.recipes.run_context import (
+from torchrl_atq.recipes.run.checkpoint import GracefulInterrupt, get_rng_state, set_rng_state
+from torchrl_atq.recipes.run.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar, RunEstimate
+from torchrl_atq.recipes.run.resources import check_buffer_fits, transition_bytes
+from torchrl_atq.recipes.run.run_context import (
     RunContext,
     exit_if_interrupted,
     exit_on_fault,
     shown_path,
     skip_if_sweep_stopped,
 )
+from torchrl_atq.recipes.training.envs import env_specs, make_env
+from torchrl_atq.recipes.training.evaluation import eval_video_path, evaluate
 
 
 @hydra.main(version_base="1.3", config_path="../conf/online", config_name="online")

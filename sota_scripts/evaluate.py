@@ -9,7 +9,7 @@ The path is a run dir of ``sota_scripts/atq_sac_online.py`` (``loss=sac|crossq|t
 ``checkpoints/`` dir, or one ``checkpoints/step_N``. The policy is rebuilt from the checkpoint's
 recorded settings on the CPU (``--device`` for another) and run with ``ExplorationType.DETERMINISTIC``
 (``tanh(loc)`` for the SAC actors) through the recipes' own evaluation
-(:class:`~torchrl_atq.recipes.evaluation.GymnasiumEvalEnv` and ``evaluate``). The table lists each
+(:class:`~torchrl_atq.recipes.training.evaluation.GymnasiumEvalEnv` and ``evaluate``). The table lists each
 episode's return and length, then their mean and std; ``--json`` writes the same numbers.
 
 Seeds, and the run's own evaluations. The defaults are the run's evaluation settings: its episodes,
@@ -38,11 +38,11 @@ evaluations (``<run dir>/videos/eval_<step>.mp4``).
 A new algorithm provides, for this command:
 
 1. its name in the checkpoint's settings (``loss.name`` online, ``algo.name`` offline: see
-   ``torchrl_atq.recipes.restore.run_algorithm``), and models and a loss the recipes' factories
+   ``torchrl_atq.recipes.trained_models.run_algorithm``), and models and a loss the recipes' factories
    rebuild from those settings (an offline algorithm: its module of ``torchrl_atq.recipes.algorithms``);
 2. its evaluation policy, where it is more than the loss's actor (``actor_network``, which every
    algorithm of the offline registry gets): a function ``(checkpoint, device) -> policy`` registered
-   with ``torchrl_atq.recipes.restore.register_eval_policy("<name>")``, the policy a callable from a
+   with ``torchrl_atq.recipes.trained_models.register_eval_policy("<name>")``, the policy a callable from a
    TensorDict holding ``"observation"`` to one holding ``"action"``. TD3's deterministic actor needs
    nothing more; PPO returns its actor behind the observation statistics its checkpoint holds; a
    Decision Transformer a policy conditioned on the target return its run's settings name. The one
@@ -63,9 +63,9 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from torchrl_atq.recipes.checkpoint import CheckpointError
-from torchrl_atq.recipes.evaluation import GymnasiumEvalEnv, VideoError, check_video_support, evaluate
-from torchrl_atq.recipes.restore import RecipeCheckpoint, load_policy, run_algorithm
+from torchrl_atq.recipes.run.checkpoint import CheckpointError
+from torchrl_atq.recipes.trained_models import RecipeCheckpoint, load_policy, run_algorithm
+from torchrl_atq.recipes.training.evaluation import GymnasiumEvalEnv, VideoError, check_video_support, evaluate
 
 #: a refused input (no checkpoint, an unknown algorithm, no video encoder or EGL): as the recipes' refusals
 EXIT_REFUSED = 2

@@ -15,7 +15,7 @@ Modes (``python sota_scripts/make_dataset.py MODE --help`` for all options)::
 ``--policy`` and ``--buffer`` take a checkpoint of the online (or offline) recipe: a run directory
 (its latest checkpoint), its ``checkpoints/`` directory or one ``checkpoints/step_N`` (an earlier,
 weaker policy: D4RL's "medium" was a policy stopped part-way). The models are rebuilt from the
-checkpoint's settings by :func:`torchrl_atq.recipes.restore.load_actor`. The rows of each file
+checkpoint's settings by :func:`torchrl_atq.recipes.trained_models.load_actor`. The rows of each file
 are in episode order; ``timeouts`` marks time-limit ends (and the cut at the end of a replay
 buffer), ``terminals`` true terminations; ``next_observations`` holds the real next observation
 of every row.
@@ -34,20 +34,20 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_atq.recipes.checkpoint import CheckpointError
-from torchrl_atq.recipes.resources import NoSpaceError
-from torchrl_atq.recipes.restore import load_actor, read_recipe_checkpoint
-from torchrl_atq.recipes.rollouts import (
+from torchrl_atq.recipes.data.rollouts import (
     collect_episodes,
     complete_returns,
     episodes_to_rows,
     load_buffer_rows,
     rows_to_episodes,
 )
-from torchrl_atq.recipes.run_context import exit_on_fault
-from torchrl_atq.recipes.run_state import EXIT_REFUSED
-from torchrl_atq.recipes.scores import NoReferenceScores, normalized_score, reference_scores
-from torchrl_atq.recipes.writers import write_d4rl_hdf5, write_minari
+from torchrl_atq.recipes.data.scores import NoReferenceScores, normalized_score, reference_scores
+from torchrl_atq.recipes.data.writers import write_d4rl_hdf5, write_minari
+from torchrl_atq.recipes.run.checkpoint import CheckpointError
+from torchrl_atq.recipes.run.resources import NoSpaceError
+from torchrl_atq.recipes.run.run_context import exit_on_fault
+from torchrl_atq.recipes.run.run_state import EXIT_REFUSED
+from torchrl_atq.recipes.trained_models import load_actor, read_recipe_checkpoint
 
 
 def write_outputs(args, kind: str, env_id: str, rows: dict, episodes: list[dict], extra: dict) -> None:
@@ -241,7 +241,7 @@ def main(argv=None) -> None:
 
 def cli(argv=None) -> None:
     """:func:`main` as a command: a refused policy, buffer, dataset or argument prints its message without
-    a traceback and exits with status 2 (:data:`~torchrl_atq.recipes.run_state.EXIT_REFUSED`, argparse's
+    a traceback and exits with status 2 (:data:`~torchrl_atq.recipes.run.run_state.EXIT_REFUSED`, argparse's
     own; ``HYDRA_FULL_ERROR=1`` prints the traceback too); a full disk exits with 74."""
     with exit_on_fault():  # CheckpointError, DatasetError: "Refused: <message>", status 2
         try:

@@ -30,7 +30,7 @@ run's record that ``records`` makes for git) and takes, per run:
 
 * the evaluation history and the counters (frames, updates, wall time over every session of a resumed
   run) from a finished run's ``summary.json`` and ``evaluations.jsonl``; a run without a finished
-  summary is read from its latest checkpoint (:func:`torchrl_atq.recipes.checkpoint.read_manifest`)
+  summary is read from its latest checkpoint (:func:`torchrl_atq.recipes.run.checkpoint.read_manifest`)
   and refused as unfinished;
 * the points per update from the CSV logs (``train/num_points`` per log interval; ``train/cum_points``
   over ``train/updates`` for the run's mean) and the base level ``train/base_level``: the SAC family's

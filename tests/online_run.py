@@ -1,5 +1,5 @@
 """A short real run of ``sota_scripts/atq_sac_online.py estimator=sac``, for the tests that need a
-recipe checkpoint (make_dataset's policies and buffers, recipes.restore, the estimator-accuracy
+recipe checkpoint (make_dataset's policies and buffers, recipes.trained_models, the estimator-accuracy
 benchmark). The session fixture ``online_sac_run`` is registered by conftest.py."""
 
 from __future__ import annotations

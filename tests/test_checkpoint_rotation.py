@@ -17,11 +17,11 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from torchrl_atq.recipes import checkpoint as checkpoint_module
-from torchrl_atq.recipes.checkpoint import Checkpointer, CheckpointError, find_checkpoint, read_manifest
-from torchrl_atq.recipes.relaunch import LOCK_FILE, RESTARTED_DIR, RunDirError, move_records_aside, plan_launch
-from torchrl_atq.recipes.run_context import RunContext
-from torchrl_atq.recipes.run_state import RunState
+from torchrl_atq.recipes.run import checkpoint as checkpoint_module
+from torchrl_atq.recipes.run.checkpoint import Checkpointer, CheckpointError, find_checkpoint, read_manifest
+from torchrl_atq.recipes.run.relaunch import LOCK_FILE, RESTARTED_DIR, RunDirError, move_records_aside, plan_launch
+from torchrl_atq.recipes.run.run_context import RunContext
+from torchrl_atq.recipes.run.run_state import RunState
 
 
 def _complete(root: Path) -> list[str]:

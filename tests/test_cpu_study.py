@@ -294,8 +294,8 @@ def _run(
     before the algo group); ``points``: whether it logged the sampler's points (the SAC family does)."""
     import torch
 
-    from torchrl_atq.recipes.checkpoint import Checkpointer
-    from torchrl_atq.recipes.run_state import RunState
+    from torchrl_atq.recipes.run.checkpoint import Checkpointer
+    from torchrl_atq.recipes.run.run_state import RunState
 
     run = root / name
     (run / "logs" / "scalars").mkdir(parents=True)

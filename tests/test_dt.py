@@ -21,10 +21,10 @@ from tensordict import TensorDict
 from torchrl_atq.recipes.algorithms import ALGORITHMS
 from torchrl_atq.recipes.algorithms.dt import DTEvalPolicy, SegmentSampler, check_episodes, target_return
 from torchrl_atq.recipes.config import ConfigError
-from torchrl_atq.recipes.evaluation import GymnasiumEvalEnv, evaluate
-from torchrl_atq.recipes.logging import read_scalars
-from torchrl_atq.recipes.restore import load_policy
-from torchrl_atq.recipes.transitions import DatasetError, OfflineDataset, make_transitions
+from torchrl_atq.recipes.data.transitions import DatasetError, OfflineDataset, make_transitions
+from torchrl_atq.recipes.run.logging import read_scalars
+from torchrl_atq.recipes.trained_models import load_policy
+from torchrl_atq.recipes.training.evaluation import GymnasiumEvalEnv, evaluate
 
 pytest.importorskip("transformers")
 
@@ -220,7 +220,7 @@ def test_side_by_side_copies_keep_their_own_context_and_episodes_are_determinist
     two.close()
     assert side_by_side[0] == alone[0] and side_by_side[1] != alone[1]
     with pytest.raises(TypeError, match="keeps a state per episode"):  # a TorchRL rollout cannot drive it
-        from torchrl_atq.recipes.envs import make_env
+        from torchrl_atq.recipes.training.envs import make_env
 
         evaluate(make_env("HalfCheetah-v5"), policy, num_episodes=1, max_steps=3)
 
@@ -302,7 +302,7 @@ def test_dt_trains_resumes_exactly_and_its_checkpoint_evaluates_the_same(tmp_pat
 
 
 def _episode_returns(path: Path) -> list[float]:
-    from torchrl_atq.recipes.readers import read_d4rl_hdf5
+    from torchrl_atq.recipes.data.readers import read_d4rl_hdf5
 
     return read_d4rl_hdf5(path).episode_returns().tolist()
 
@@ -317,7 +317,7 @@ def test_target_return_default_is_a_multiple_of_the_best_episode():
 
 def test_dt_keeps_its_own_sizes_under_the_offline_study_preset():
     """The CPU study preset sets the recipe's batch (256) and networks (2 x 64); DT stays at TorchRL's."""
-    from torchrl_atq.recipes.baselines import algo_settings
+    from torchrl_atq.recipes.training.baselines import algo_settings
 
     with initialize_config_dir(config_dir=str(OFFLINE_CONF), version_base="1.3"):
         cfg = compose("offline", overrides=["experiment=cpu_offline_study_medium_replay", "algo=dt"])

@@ -101,7 +101,7 @@ def test_block_gradients_equal_the_losss_own_atq_gradient():
 
 def test_trained_part_uses_the_online_recipes_checkpoint(online_sac_run):
     """--checkpoint <run dir>: the env comes from the checkpoint, the actor and critics are the
-    checkpoint's weights (recipes.restore.load_loss), evaluated on fixed points."""
+    checkpoint's weights (recipes.trained_models.load_loss), evaluated on fixed points."""
     args = acc.parse_args(["--checkpoint", str(online_sac_run), "--rollout-steps", "50", "--states", "4"])
     assert args.env == "InvertedPendulum-v5" and args.parts == ["toy", "random", "trained"]
     integrand = accuracy.build_integrand("trained", args, {}, gen_seed=0)

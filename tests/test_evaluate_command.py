@@ -25,14 +25,14 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_atq.recipes.algorithms import ALGORITHMS as OFFLINE_ALGORITHMS
 from torchrl_atq.recipes.algorithms import ONLINE_ALGORITHMS
-from torchrl_atq.recipes.checkpoint import Checkpointer
 from torchrl_atq.recipes.config import RESUMABLE_CHANGES, ConfigError, check_online_config, key_in, resume_metadata
-from torchrl_atq.recipes.envs import env_specs, make_env
-from torchrl_atq.recipes.evaluation import GymnasiumEvalEnv, evaluate, offscreen_gl_default
 from torchrl_atq.recipes.factories import make_loss_module, make_models
-from torchrl_atq.recipes.models import make_sac_models
 from torchrl_atq.recipes.offline import check_offline_config
-from torchrl_atq.recipes.restore import load_policy
+from torchrl_atq.recipes.run.checkpoint import Checkpointer
+from torchrl_atq.recipes.trained_models import load_policy
+from torchrl_atq.recipes.training.envs import env_specs, make_env
+from torchrl_atq.recipes.training.evaluation import GymnasiumEvalEnv, evaluate, offscreen_gl_default
+from torchrl_atq.recipes.training.models import make_sac_models
 
 ROOT = Path(__file__).resolve().parents[1]
 

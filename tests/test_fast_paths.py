@@ -15,9 +15,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_atq import SobolNormalSampler
 from torchrl_atq.estimators import draw_level, estimator_weights, level_probabilities
-from torchrl_atq.recipes.envs import env_specs, make_env
-from torchrl_atq.recipes.evaluation import GymnasiumEvalEnv, evaluate
-from torchrl_atq.recipes.models import make_sac_models
+from torchrl_atq.recipes.training.envs import env_specs, make_env
+from torchrl_atq.recipes.training.evaluation import GymnasiumEvalEnv, evaluate
+from torchrl_atq.recipes.training.models import make_sac_models
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -172,8 +172,8 @@ def test_level_law_cache_is_not_handed_out():
 
 @pytest.mark.slow
 def test_online_replay_buffer_keeps_what_the_loss_reads(tmp_path):
+    from torchrl_atq.recipes.data.rollouts import load_buffer_rows
     from torchrl_atq.recipes.factories import replay_keys
-    from torchrl_atq.recipes.rollouts import load_buffer_rows
 
     spec = importlib.util.spec_from_file_location("atq_sac_online", ROOT / "sota_scripts" / "atq_sac_online.py")
     script = importlib.util.module_from_spec(spec)
@@ -197,7 +197,7 @@ def test_online_replay_buffer_keeps_what_the_loss_reads(tmp_path):
     storage = TensorDict.load_memmap(Path(summary["checkpoint"]) / "replay_buffer" / "storage")
     stored = {k if isinstance(k, str) else tuple(k) for k in storage.keys(True, True)}
     actor, qvalue = make_sac_models(11, make_env("Hopper-v5").action_spec, num_cells=8)
-    from torchrl_atq.recipes.models import make_atq_loss
+    from torchrl_atq.recipes.training.models import make_atq_loss
 
     expected = set(replay_keys(make_atq_loss(actor, qvalue, estimator="atq", max_level=3, seed=0)))
     assert stored == expected | {"index"}  # TensorDictReplayBuffer writes its own 'index'

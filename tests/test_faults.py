@@ -31,13 +31,14 @@ from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
-import torchrl_atq.recipes.resources as resources
+import torchrl_atq.recipes.run.resources as resources
 from torchrl_atq.analysis.study import resume_commands
-from torchrl_atq.recipes.checkpoint import Checkpointer, find_checkpoint, read_manifest
-from torchrl_atq.recipes.finite import EXIT_DIVERGED, FiniteCheck, NonFiniteError, check_batch
-from torchrl_atq.recipes.logging import log_metrics, make_logger, read_scalars
-from torchrl_atq.recipes.relaunch import LOCK_FILE, RunDirError
-from torchrl_atq.recipes.resources import (
+from torchrl_atq.recipes.data.writers import write_d4rl_hdf5
+from torchrl_atq.recipes.run.checkpoint import Checkpointer, find_checkpoint, read_manifest
+from torchrl_atq.recipes.run.finite import EXIT_DIVERGED, FiniteCheck, NonFiniteError, check_batch
+from torchrl_atq.recipes.run.logging import log_metrics, make_logger, read_scalars
+from torchrl_atq.recipes.run.relaunch import LOCK_FILE, RunDirError
+from torchrl_atq.recipes.run.resources import (
     EXIT_NO_SPACE,
     MARGIN_BYTES,
     NoSpaceError,
@@ -46,8 +47,7 @@ from torchrl_atq.recipes.resources import (
     available_memory,
     check_buffer_fits,
 )
-from torchrl_atq.recipes.run_context import RunContext, exit_on_fault
-from torchrl_atq.recipes.writers import write_d4rl_hdf5
+from torchrl_atq.recipes.run.run_context import RunContext, exit_on_fault
 
 ROOT = Path(__file__).resolve().parents[1]
 ONLINE = ROOT / "sota_scripts" / "atq_sac_online.py"
@@ -78,8 +78,8 @@ TINY = [
 SHORTAGE = textwrap.dedent(
     """
     import os, runpy, sys
-    import torchrl_atq.recipes.checkpoint as checkpoint
-    import torchrl_atq.recipes.resources as resources
+    import torchrl_atq.recipes.run.checkpoint as checkpoint
+    import torchrl_atq.recipes.run.resources as resources
     real, seen = resources.free_bytes, []
     def free_bytes(path):
         if "checkpoints" in str(path) and "FAULT_CKPTS_OK" in os.environ:
@@ -424,8 +424,8 @@ def test_make_dataset_writes_nothing_where_the_file_does_not_fit(tmp_path, monke
 def test_the_update_keeps_the_gradient_norms_that_clipping_computes():
     from torchrl.data import Bounded
 
-    from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
-    from torchrl_atq.recipes.update import SACUpdate
+    from torchrl_atq.recipes.training.models import make_atq_loss, make_sac_models
+    from torchrl_atq.recipes.training.update import SACUpdate
 
     spec = Bounded(-torch.ones(2), torch.ones(2), (2,))
     actor, qvalue = make_sac_models(3, spec, num_cells=16)

@@ -19,8 +19,8 @@ from torch.utils._pytree import tree_flatten
 from torchrl.data import Bounded
 
 from torchrl_atq.recipes.factories import collector_devices, make_online_replay_buffer, make_update_step
-from torchrl_atq.recipes.models import make_atq_loss, make_sac_models, make_seeded_sampler
-from torchrl_atq.recipes.update import SACUpdate
+from torchrl_atq.recipes.training.models import make_atq_loss, make_sac_models, make_seeded_sampler
+from torchrl_atq.recipes.training.update import SACUpdate
 from torchrl_atq.sampler import SobolNormalSampler
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -408,7 +408,7 @@ def test_online_recipe_runs_on_cuda(tmp_path, storage):
         f"hydra.run.dir={tmp_path / 'run'}",
     ]
     subprocess.run(cmd, check=True, cwd=ROOT)
-    from torchrl_atq.recipes.restore import load_actor
+    from torchrl_atq.recipes.trained_models import load_actor
 
     actor, _ = load_actor(tmp_path / "run")  # a GPU checkpoint loads on the CPU
     assert next(actor.parameters()).device.type == "cpu"
@@ -420,7 +420,7 @@ def test_offline_recipe_runs_on_cuda(tmp_path):
     import subprocess
     import sys
 
-    from torchrl_atq.recipes.restore import load_actor
+    from torchrl_atq.recipes.trained_models import load_actor
 
     data = tmp_path / "hc-random.hdf5"
     make = [sys.executable, str(ROOT / "sota_scripts" / "make_dataset.py"), "random", "--env", "HalfCheetah-v5"]

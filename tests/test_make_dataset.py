@@ -13,10 +13,10 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_atq.recipes.checkpoint import CheckpointError
-from torchrl_atq.recipes.readers import load_minari, read_d4rl_hdf5
-from torchrl_atq.recipes.restore import load_actor, read_recipe_checkpoint
-from torchrl_atq.recipes.rollouts import collect_episodes, load_buffer_rows
+from torchrl_atq.recipes.data.readers import load_minari, read_d4rl_hdf5
+from torchrl_atq.recipes.data.rollouts import collect_episodes, load_buffer_rows
+from torchrl_atq.recipes.run.checkpoint import CheckpointError
+from torchrl_atq.recipes.trained_models import load_actor, read_recipe_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -54,7 +54,7 @@ def _rows(path):
 
 
 def test_medium_rolls_out_the_online_recipes_policy(online_sac_run, tmp_path):
-    """--policy <run dir>: the latest checkpoint's actor, rebuilt by recipes.restore.load_actor."""
+    """--policy <run dir>: the latest checkpoint's actor, rebuilt by recipes.trained_models.load_actor."""
     out = tmp_path / "ip-medium.hdf5"
     make_dataset.main(
         [

@@ -185,7 +185,7 @@ def test_awac_critic_loss_by_hand():
 def test_awac_trains_through_the_recipes_update_step():
     """Its parameter groups and target critics are what SACUpdate expects: an Adam step moves the
     actor and the critics, and the soft update moves the target critics."""
-    from torchrl_atq.recipes.update import SACUpdate
+    from torchrl_atq.recipes.training.update import SACUpdate
 
     loss, _ = _awac()
     update = SACUpdate(loss, lr=1e-3, target_update_polyak=0.5)

@@ -14,7 +14,7 @@ import pytest
 from conf_dirs import OFFLINE_CONF
 from hydra import compose, initialize_config_dir
 
-from torchrl_atq.recipes.transitions import DatasetError
+from torchrl_atq.recipes.data.transitions import DatasetError
 
 ROOT = Path(__file__).resolve().parents[1]
 OBS, ACT, ROWS = 17, 6, 300  # HalfCheetah-v5's sizes

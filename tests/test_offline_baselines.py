@@ -19,10 +19,10 @@ from torchrl.objectives import BCLoss, CQLLoss, IQLLoss, TD3BCLoss
 from torchrl_atq import ATQCQLLoss, ATQEDACLoss
 from torchrl_atq.objectives import AWACLoss
 from torchrl_atq.recipes.config import ConfigError
+from torchrl_atq.recipes.data.rollouts import collect_episodes, episodes_to_rows
+from torchrl_atq.recipes.data.writers import write_d4rl_hdf5
 from torchrl_atq.recipes.factories import make_loss_module, make_models, make_scheduler, make_update
-from torchrl_atq.recipes.logging import read_scalars
-from torchrl_atq.recipes.rollouts import collect_episodes, episodes_to_rows
-from torchrl_atq.recipes.writers import write_d4rl_hdf5
+from torchrl_atq.recipes.run.logging import read_scalars
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(OFFLINE_CONF)
@@ -161,7 +161,7 @@ def test_atq_cql_resolves_the_recipes_actor_critic_dtype_like_atq():
     """``loss.actor_critic_dtype=auto`` means the same for ATQ-CQL as for ATQ on the SAC-N backbone."""
     from torchrl.data import Bounded
 
-    from torchrl_atq.recipes.models import resolve_actor_critic_dtype
+    from torchrl_atq.recipes.training.models import resolve_actor_critic_dtype
 
     specs = {"obs_dim": 17, "action_dim": 6, "action_spec": Bounded(-torch.ones(6), torch.ones(6), (6,))}
     losses = {}

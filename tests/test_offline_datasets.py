@@ -9,11 +9,11 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from torchrl_atq.recipes.readers import _clean_torchrl_d4rl, load_dataset, load_minari, read_d4rl_hdf5
-from torchrl_atq.recipes.replay import make_replay_buffer, select_fraction
-from torchrl_atq.recipes.scores import D4RL_REF_SCORES, NoReferenceScores, normalized_score, reference_scores
-from torchrl_atq.recipes.transitions import DatasetError, OfflineDataset
-from torchrl_atq.recipes.writers import write_d4rl_hdf5, write_minari
+from torchrl_atq.recipes.data.readers import _clean_torchrl_d4rl, load_dataset, load_minari, read_d4rl_hdf5
+from torchrl_atq.recipes.data.replay import make_replay_buffer, select_fraction
+from torchrl_atq.recipes.data.scores import D4RL_REF_SCORES, NoReferenceScores, normalized_score, reference_scores
+from torchrl_atq.recipes.data.transitions import DatasetError, OfflineDataset
+from torchrl_atq.recipes.data.writers import write_d4rl_hdf5, write_minari
 
 
 def d4rl_qlearning_reference(dataset, terminate_on_end=False, max_episode_steps=1000):

@@ -19,10 +19,10 @@ import torch
 from conf_dirs import OFFLINE_CONF
 from hydra import compose, initialize_config_dir
 
-from torchrl_atq.recipes.checkpoint import CheckpointError
 from torchrl_atq.recipes.config import ConfigError
-from torchrl_atq.recipes.logging import read_scalars
-from torchrl_atq.recipes.transitions import DatasetError
+from torchrl_atq.recipes.data.transitions import DatasetError
+from torchrl_atq.recipes.run.checkpoint import CheckpointError
+from torchrl_atq.recipes.run.logging import read_scalars
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(OFFLINE_CONF)
@@ -343,7 +343,7 @@ def test_minari_source_run_with_base_level_fed_by_the_dataset(tmp_path):
     """dataset.source=minari end to end, and scheduler.feed=dataset (eq. 11 on the data's mean return)."""
     pytest.importorskip("minari")
     from torchrl_atq import base_level_for_return
-    from torchrl_atq.recipes.writers import write_minari
+    from torchrl_atq.recipes.data.writers import write_minari
 
     rng = np.random.default_rng(0)
     episodes = []

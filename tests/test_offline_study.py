@@ -24,9 +24,9 @@ from scipy import stats
 
 from torchrl_atq.analysis import offline_study
 from torchrl_atq.analysis.study import StudyError, resume_commands, save_records
-from torchrl_atq.recipes.provenance import code_commit
-from torchrl_atq.recipes.rollouts import collect_episodes, episodes_to_rows
-from torchrl_atq.recipes.writers import write_d4rl_hdf5
+from torchrl_atq.recipes.data.rollouts import collect_episodes, episodes_to_rows
+from torchrl_atq.recipes.data.writers import write_d4rl_hdf5
+from torchrl_atq.recipes.run.provenance import code_commit
 
 ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow

@@ -21,8 +21,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_atq.recipes.algorithms import ONLINE_ALGORITHMS, get_algorithm
 from torchrl_atq.recipes.config import ConfigError, check_online_config
-from torchrl_atq.recipes.envs import env_specs, make_env
-from torchrl_atq.recipes.update import SACUpdate
+from torchrl_atq.recipes.training.envs import env_specs, make_env
+from torchrl_atq.recipes.training.update import SACUpdate
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = str(ONLINE_CONF)
@@ -237,7 +237,7 @@ def test_a_stopped_and_relaunched_run_has_every_evaluation_once_on_the_uninterru
     assert evals[0] == full_evals[0]  # before the stop: the uninterrupted run's evaluation, to the last digit
 
     # the trained-policy loader serves the run's actor, deterministic
-    from torchrl_atq.recipes.restore import load_policy, run_algorithm
+    from torchrl_atq.recipes.trained_models import load_policy, run_algorithm
 
     policy, ckpt = load_policy(tmp_path / "stopped")
     assert run_algorithm(ckpt) == algo
@@ -277,7 +277,7 @@ def test_ppo_refuses_a_run_shorter_than_one_batch_and_a_batch_the_workers_do_not
 def test_a_checkpoint_written_before_the_online_recipe_had_algorithms_resumes_as_sac(tmp_path):
     """Its manifest has no ``algo.name``: it compares as ``algo.name=sac`` and the run continues; a TD3
     launch into its run dir is refused, naming the differing setting."""
-    from torchrl_atq.recipes.run_context import RunDirError
+    from torchrl_atq.recipes.run.run_context import RunDirError
 
     run_dir = tmp_path / "old"
     script = _load_script()

@@ -20,7 +20,7 @@ from torchrl.modules import BatchRenorm1d
 from torchrl_atq import ATQCrossQLoss, ATQSACLoss, ATQTQCLoss
 from torchrl_atq.recipes.config import ConfigError, check_online_config
 from torchrl_atq.recipes.factories import make_loss_module, make_models, make_scheduler, make_update
-from torchrl_atq.recipes.update import SACUpdate
+from torchrl_atq.recipes.training.update import SACUpdate
 
 ROOT = Path(__file__).resolve().parents[1]
 SPECS = {"obs_dim": 3, "action_dim": 1, "action_spec": Bounded(-2 * torch.ones(1), 2 * torch.ones(1), (1,))}

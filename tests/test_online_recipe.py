@@ -26,10 +26,10 @@ from hydra.errors import MissingConfigException
 from omegaconf import OmegaConf
 
 from torchrl_atq.estimators import ESTIMATORS
-from torchrl_atq.recipes.checkpoint import CheckpointError, read_manifest
 from torchrl_atq.recipes.config import ConfigError, check_online_config
-from torchrl_atq.recipes.logging import read_scalars
-from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED
+from torchrl_atq.recipes.run.checkpoint import CheckpointError, read_manifest
+from torchrl_atq.recipes.run.logging import read_scalars
+from torchrl_atq.recipes.run.run_state import EXIT_INTERRUPTED
 from torchrl_atq.scheduler import base_level_for_return
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -144,8 +144,8 @@ def test_sac_estimator_is_sacloss_forward(script):
     """estimator=sac goes through ATQSACLoss, whose actor term is SACLoss's own."""
     from torchrl.objectives import SACLoss
 
-    from torchrl_atq.recipes.envs import env_specs, make_env
-    from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
+    from torchrl_atq.recipes.training.envs import env_specs, make_env
+    from torchrl_atq.recipes.training.models import make_atq_loss, make_sac_models
 
     env = make_env("Hopper-v5", seed=0)
     s = env_specs(env)
@@ -307,11 +307,11 @@ def test_resume_restores_state_exactly(script, tmp_path):
     import shutil
 
     from torchrl_atq import BaseLevelScheduler
-    from torchrl_atq.recipes.checkpoint import Checkpointer
     from torchrl_atq.recipes.config import resume_metadata
-    from torchrl_atq.recipes.envs import env_specs, make_env
-    from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
-    from torchrl_atq.recipes.update import SACUpdate
+    from torchrl_atq.recipes.run.checkpoint import Checkpointer
+    from torchrl_atq.recipes.training.envs import env_specs, make_env
+    from torchrl_atq.recipes.training.models import make_atq_loss, make_sac_models
+    from torchrl_atq.recipes.training.update import SACUpdate
 
     overrides = TINY + [
         "env=inverted_pendulum",

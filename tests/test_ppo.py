@@ -17,7 +17,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl_atq.recipes.algorithms import ppo, rpo
 from torchrl_atq.recipes.algorithms.base import get_algorithm
 from torchrl_atq.recipes.config import Checker
-from torchrl_atq.recipes.envs import make_env
+from torchrl_atq.recipes.training.envs import make_env
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "online" / "algo"
 ALGOS = {"ppo": ppo, "rpo": rpo}

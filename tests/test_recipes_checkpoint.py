@@ -1,4 +1,4 @@
-"""Unit tests of torchrl_atq.recipes.checkpoint (generic over what is stored) and recipes.logging."""
+"""Unit tests of torchrl_atq.recipes.run.checkpoint (generic over what is stored) and recipes.run.logging."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 
 from torchrl_atq import BaseLevelScheduler, SobolNormalSampler
-from torchrl_atq.recipes.checkpoint import (
+from torchrl_atq.recipes.run.checkpoint import (
     Checkpointer,
     CheckpointError,
     GracefulInterrupt,
@@ -21,7 +21,7 @@ from torchrl_atq.recipes.checkpoint import (
     get_rng_state,
     set_rng_state,
 )
-from torchrl_atq.recipes.logging import read_scalars, truncate_csv_logs
+from torchrl_atq.recipes.run.logging import read_scalars, truncate_csv_logs
 
 
 def _buffer(n):
@@ -169,7 +169,7 @@ def test_graceful_interrupt_second_ctrl_c_aborts():
 
 
 def test_graceful_interrupt_keeps_the_first_stop_and_takes_over_one_a_sweep_worker_kept():
-    from torchrl_atq.recipes.sweep_signals import PendingStop, catches_signal
+    from torchrl_atq.recipes.run.sweep_signals import PendingStop, catches_signal
 
     previous = signal.getsignal(signal.SIGTERM)
     pending = PendingStop()
@@ -200,8 +200,8 @@ def test_a_joblib_launcher_stops_on_the_preemption_signal_the_runs_handle(tmp_pa
 
     from omegaconf import OmegaConf
 
-    from torchrl_atq.recipes.checkpoint import stop_signals
-    from torchrl_atq.recipes.sweep_signals import STOP_FILE, ForwardStopToWorkers
+    from torchrl_atq.recipes.run.checkpoint import stop_signals
+    from torchrl_atq.recipes.run.sweep_signals import STOP_FILE, ForwardStopToWorkers
 
     monkeypatch.setenv("SUBMITIT_PREEMPT_SIGNAL", "USR1")
     assert stop_signals() == (signal.SIGTERM, signal.SIGUSR1)
@@ -240,7 +240,7 @@ def test_truncate_csv_logs(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------- RunState
-from torchrl_atq.recipes.run_state import RunState, prepare_process, resolve_run_dir  # noqa: E402
+from torchrl_atq.recipes.run.run_state import RunState, prepare_process, resolve_run_dir  # noqa: E402
 
 
 def test_run_state_roundtrip_through_a_checkpoint(tmp_path):
@@ -344,9 +344,9 @@ def test_a_checkpoint_at_the_end_that_owes_its_final_evaluation_is_continued_not
     launched again it is resumed there (to evaluate), and only its final checkpoint counts as finished."""
     from omegaconf import OmegaConf
 
-    from torchrl_atq.recipes.checkpoint import read_manifest
-    from torchrl_atq.recipes.run_context import RunContext
-    from torchrl_atq.recipes.run_state import checkpoint_is_final
+    from torchrl_atq.recipes.run.checkpoint import read_manifest
+    from torchrl_atq.recipes.run.run_context import RunContext
+    from torchrl_atq.recipes.run.run_state import checkpoint_is_final
 
     cfg = OmegaConf.create(
         {

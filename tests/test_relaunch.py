@@ -23,10 +23,10 @@ from pathlib import Path
 import pytest
 from conf_dirs import ONLINE_CONF
 
-from torchrl_atq.recipes.checkpoint import read_manifest
-from torchrl_atq.recipes.relaunch import LOCK_FILE, RESTARTED_DIR, RunDirError
-from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED
-from torchrl_atq.recipes.sweep_signals import STOP_FILE, child_pids
+from torchrl_atq.recipes.run.checkpoint import read_manifest
+from torchrl_atq.recipes.run.relaunch import LOCK_FILE, RESTARTED_DIR, RunDirError
+from torchrl_atq.recipes.run.run_state import EXIT_INTERRUPTED
+from torchrl_atq.recipes.run.sweep_signals import STOP_FILE, child_pids
 
 ROOT = Path(__file__).resolve().parents[1]
 ONLINE = ROOT / "sota_scripts" / "atq_sac_online.py"
@@ -133,7 +133,7 @@ def test_a_second_launch_into_a_live_run_is_refused(tmp_path):
     """Two processes never write one run: the same command while the run is alive (a second shell,
     orphaned workers of a stopped launcher) is refused and writes nothing; once the run has stopped,
     launching again continues it."""
-    from torchrl_atq.recipes.relaunch import plan_launch
+    from torchrl_atq.recipes.run.relaunch import plan_launch
 
     run_dir = tmp_path / "run"
     cmd = [ONLINE, *TINY, "collector.total_frames=1000000", f"hydra.run.dir={run_dir}"]  # alive throughout
@@ -175,7 +175,7 @@ def test_online_stops_mid_run_and_in_the_last_batch_keep_every_evaluation_on_its
     the last batch leaves a checkpoint at total_frames that is not a finished run: launched again, it
     does the owed updates and the final evaluation (once), and only then counts as finished."""
     from torchrl_atq.analysis.study import resume_commands
-    from torchrl_atq.recipes.run_state import checkpoint_is_final
+    from torchrl_atq.recipes.run.run_state import checkpoint_is_final
 
     run_dir = tmp_path / "sweep" / "run"
     # 100-frame batches, 10 updates per frame: each batch's 1000 updates give the signal a wide window
@@ -333,7 +333,7 @@ def test_a_stopped_joblib_sweep_checkpoints_every_running_run_and_the_same_comma
     others when the first returns), the job not yet started never starts, the launcher waits for them
     and exits 75; no worker trains on as an orphan. Launched again, the sweep finishes with every
     evaluation of every run exactly once."""
-    from torchrl_atq.recipes.relaunch import lock_run_dir
+    from torchrl_atq.recipes.run.relaunch import lock_run_dir
 
     sweep = tmp_path / "sweep"
     jobs = ["-m", "hydra/launcher=joblib_local", "hydra.launcher.n_jobs=2", "seed=0,1,2"]

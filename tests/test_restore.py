@@ -1,4 +1,4 @@
-"""recipes.restore: the loss and actor of a real online-recipe run (tests/online_run.py), rebuilt
+"""recipes.trained_models: the loss and actor of a real online-recipe run (tests/online_run.py), rebuilt
 from the checkpoint's settings, and the errors for checkpoints that cannot be rebuilt."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import shutil
 import pytest
 import torch
 
-from torchrl_atq.recipes.checkpoint import Checkpointer, CheckpointError
-from torchrl_atq.recipes.restore import MODEL_SETTINGS, load_actor, load_loss, read_recipe_checkpoint
+from torchrl_atq.recipes.run.checkpoint import Checkpointer, CheckpointError
+from torchrl_atq.recipes.trained_models import MODEL_SETTINGS, load_actor, load_loss, read_recipe_checkpoint
 
 pytestmark = pytest.mark.slow
 

@@ -25,26 +25,26 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import OmegaConf, open_dict
 
-from torchrl_atq.recipes.checkpoint import CheckpointError
 from torchrl_atq.recipes.config import ConfigError
-from torchrl_atq.recipes.finite import NonFiniteError
-from torchrl_atq.recipes.logging import (
+from torchrl_atq.recipes.data.transitions import DatasetError, DatasetNotFoundError
+from torchrl_atq.recipes.run.checkpoint import CheckpointError
+from torchrl_atq.recipes.run.finite import NonFiniteError
+from torchrl_atq.recipes.run.logging import (
     ESTIMATE_AFTER_UPDATES,
     RunEstimate,
     evaluations_left,
     format_duration,
 )
-from torchrl_atq.recipes.relaunch import RunDirError
-from torchrl_atq.recipes.resources import EXIT_STATUSES, ResourceError
-from torchrl_atq.recipes.run_context import (
+from torchrl_atq.recipes.run.relaunch import RunDirError
+from torchrl_atq.recipes.run.resources import EXIT_STATUSES, ResourceError
+from torchrl_atq.recipes.run.run_context import (
     GPU_SIZED,
     TRACEBACK_ENV,
     exit_on_fault,
     gpu_sized_line,
     gpu_sized_settings,
 )
-from torchrl_atq.recipes.run_state import EXIT_INTERRUPTED, EXIT_REFUSED
-from torchrl_atq.recipes.transitions import DatasetError, DatasetNotFoundError
+from torchrl_atq.recipes.run.run_state import EXIT_INTERRUPTED, EXIT_REFUSED
 
 ROOT = Path(__file__).resolve().parents[1]
 ONLINE = ROOT / "sota_scripts" / "atq_sac_online.py"

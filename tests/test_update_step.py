@@ -1,4 +1,4 @@
-"""The one update step (torchrl_atq.recipes.update.SACUpdate) and that every script trains through it."""
+"""The one update step (torchrl_atq.recipes.training.update.SACUpdate) and that every script trains through it."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from torchrl.objectives import SoftUpdate
 
 from torchrl_atq import ATQSACLoss, SobolNormalSampler
 from torchrl_atq.recipes.config import check_online_config
-from torchrl_atq.recipes.update import SACUpdate
+from torchrl_atq.recipes.training.update import SACUpdate
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -148,7 +148,7 @@ def test_every_script_trains_through_the_one_update_step():
                         offenders.append(rel)
             continue
         offenders.append(rel)
-    assert not offenders, f"build optimizers through torchrl_atq.recipes.update.SACUpdate instead: {offenders}"
+    assert not offenders, f"build optimizers through torchrl_atq.recipes.training.update.SACUpdate instead: {offenders}"
 
 
 def _script(name):

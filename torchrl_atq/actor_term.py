@@ -337,7 +337,7 @@ class SharedPointActorTerm:
     #: the diagnostics written to ``loss(td)``'s output (not in :attr:`out_keys` unless asked for)
     DIAGNOSTIC_KEYS = ("num_points", "base_level", "xi")
     #: ``(noise [n, dim], weight [n])`` to read instead of drawing from :attr:`sampler`: static
-    #: tensors that :class:`~torchrl_atq.recipes.update.CudaGraphUpdate` refills outside the graph
+    #: tensors that :class:`~torchrl_atq.recipes.training.update.CudaGraphUpdate` refills outside the graph
     #: before every update. ``None`` (default): the actor term draws its own points.
     external_points = None
     #: largest ensemble for which ``actor_critic_call="auto"`` loops over critics on an accelerator

@@ -95,7 +95,7 @@ logger:
 hydra:
   callbacks:
     forward_stop_to_workers:  # joblib_local: a SIGTERM to the launcher reaches its runs
-      _target_: torchrl_atq.recipes.sweep_signals.ForwardStopToWorkers
+      _target_: torchrl_atq.recipes.run.sweep_signals.ForwardStopToWorkers
   run:
     dir: runs/offline/${dataset.name}/${algo.name}-${estimator.kind}/frac${dataset.fraction}/seed${seed}/${now:%Y%m%d-%H%M%S}
   sweep:

@@ -116,7 +116,7 @@ compile:
 hydra:
   callbacks:
     forward_stop_to_workers:  # joblib_local: a SIGTERM to the launcher reaches its runs
-      _target_: torchrl_atq.recipes.sweep_signals.ForwardStopToWorkers
+      _target_: torchrl_atq.recipes.run.sweep_signals.ForwardStopToWorkers
   run:
     dir: runs/${env.name}/${run_label}/seed${seed}/${now:%Y%m%d-%H%M%S}
   sweep:

@@ -169,7 +169,7 @@ def random_policy_states(env_id: str, steps: int, seed: int) -> TensorDict:
     """Observations (and actions) of a uniformly random policy on a task (a TorchRL rollout of the
     recipes' env), the same for the same seed: the actions are drawn from ``seed``, not from the global RNG's
     state (left as it was)."""
-    from torchrl_atq.recipes.envs import make_env
+    from torchrl_atq.recipes.training.envs import make_env
 
     env = make_env(env_id, seed=seed)
     with torch.random.fork_rng(devices=[]):
@@ -186,9 +186,9 @@ def on_fixed_points(loss: ATQSACLoss) -> ATQSACLoss:
 
 
 def random_loss(env_id: str, num_cells: int, depth: int, seed: int) -> ATQSACLoss:
-    """The recipes' actor, two critics and loss (``recipes.models``) at a seeded random initialisation."""
-    from torchrl_atq.recipes.envs import env_specs, make_env
-    from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
+    """The recipes' actor, two critics and loss (``recipes.training.models``) at a seeded random initialisation."""
+    from torchrl_atq.recipes.training.envs import env_specs, make_env
+    from torchrl_atq.recipes.training.models import make_atq_loss, make_sac_models
 
     env = make_env(env_id)
     specs = env_specs(env)
@@ -421,7 +421,7 @@ def build_integrand(part: str, args, data_cache: dict, gen_seed: int):
             f"{args.depth}x{args.num_cells} MLPs, 2 critics, alpha=1, {args.states} random-policy states)"
         )
         return ActorLossIntegrand(part, loss, states, desc, act_dim)
-    from torchrl_atq.recipes.restore import load_loss
+    from torchrl_atq.recipes.trained_models import load_loss
 
     loss, ckpt = load_loss(args.checkpoint)
     on_fixed_points(loss)

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from torchrl_atq.analysis.runs import PLOT_FREE_KEYS, AnalysisError, find_runs, read_run, settings_of
-from torchrl_atq.recipes.logging import scalar_file_name
+from torchrl_atq.recipes.run.logging import scalar_file_name
 
 __all__ = ["band", "group_runs", "load_runs", "plot_metric", "plot_runs", "summarize", "write_summary"]
 

@@ -51,8 +51,8 @@ import numpy as np
 
 from torchrl_atq.analysis.runs import BOOKKEEPING_KEYS, AnalysisError, read_run, record_path, settings_of
 from torchrl_atq.analysis.runs import find_runs as _find_run_dirs
-from torchrl_atq.recipes.relaunch import read_summary
-from torchrl_atq.recipes.run_state import SKIPPED_RUN_PARTS
+from torchrl_atq.recipes.run.relaunch import read_summary
+from torchrl_atq.recipes.run.run_state import SKIPPED_RUN_PARTS
 
 __all__ = [
     "COLUMNS",
@@ -239,7 +239,7 @@ def run_length(record: dict) -> tuple[str, int, str]:
 
 def _checkpoint_step(run: Path, unit: str = "frames") -> int | None:
     """The ``unit`` counter (frames or updates) of the run's latest checkpoint, ``None`` without a readable one."""
-    from torchrl_atq.recipes.checkpoint import CheckpointError, read_manifest
+    from torchrl_atq.recipes.run.checkpoint import CheckpointError, read_manifest
 
     try:
         return int(read_manifest(run)["counters"][unit])
@@ -249,9 +249,9 @@ def _checkpoint_step(run: Path, unit: str = "frames") -> int | None:
 
 def _checkpoint_final(run: Path, total: int) -> bool:
     """Whether the run's latest checkpoint holds its finished run of ``total`` steps
-    (:func:`~torchrl_atq.recipes.run_state.checkpoint_is_final`)."""
-    from torchrl_atq.recipes.checkpoint import read_manifest
-    from torchrl_atq.recipes.run_state import checkpoint_is_final
+    (:func:`~torchrl_atq.recipes.run.run_state.checkpoint_is_final`)."""
+    from torchrl_atq.recipes.run.checkpoint import read_manifest
+    from torchrl_atq.recipes.run.run_state import checkpoint_is_final
 
     return checkpoint_is_final(read_manifest(run), total)
 
@@ -305,7 +305,7 @@ def load_run(run: Path) -> dict:
     A finished run is read from its record (``summary.json``, ``evaluations.jsonl``, the CSV logs), so
     a copy of those files alone (``study.py records``) aggregates to the same numbers; an unfinished run
     is read from its latest checkpoint and refused."""
-    from torchrl_atq.recipes.checkpoint import CheckpointError, read_manifest
+    from torchrl_atq.recipes.run.checkpoint import CheckpointError, read_manifest
 
     run = Path(run)
     if not (run / "config.yaml").is_file():
@@ -1014,8 +1014,8 @@ def _provenance(sweep: Path, dest_root: Path, copied: list[Path]) -> dict:
     """Where the records came from and the commit of the code that ran them: the ``code_commit`` their
     summaries recorded (one commit, or each run's where they differ), else the commit of the checkout
     the sweep dir lies in (``None`` outside one)."""
-    from torchrl_atq.recipes.provenance import git_commit
-    from torchrl_atq.recipes.relaunch import read_summary
+    from torchrl_atq.recipes.run.provenance import git_commit
+    from torchrl_atq.recipes.run.relaunch import read_summary
 
     commits = {str(dest.relative_to(dest_root)): (read_summary(dest) or {}).get("code_commit") for dest in copied}
     # a sweep dir inside the checkout by its path there; one elsewhere by its name (no machine's path)
@@ -1101,7 +1101,7 @@ def resume_commands(sweep: Path, python: str = "python", apart: list | None = No
 
     Each is the job's own launch command with ``hydra.run.dir=<its run dir>``: a launch in a run dir
     that holds an unfinished run continues it from its latest checkpoint
-    (:func:`~torchrl_atq.recipes.relaunch.plan_launch`), so launching again is the resume. A run
+    (:func:`~torchrl_atq.recipes.run.relaunch.plan_launch`), so launching again is the resume. A run
     killed before its first checkpoint gets ``restart=true`` (its records are moved aside, under
     ``.restarted/``, and it starts over). Finished runs get no command.
 

@@ -1,36 +1,43 @@
 """Plumbing shared by the recipe scripts (``sota_scripts/atq_sac_*.py``); not part of the core API.
 
-One job per module:
+One job per module, in three folders by concern and four modules at the top:
 
+* :mod:`~torchrl_atq.recipes.run` (a run's lifecycle):
+  :mod:`~torchrl_atq.recipes.run.run_context` (a run's directory and files: config, checkpoints and
+  resume, logger, evaluations, summary, the closing message),
+  :mod:`~torchrl_atq.recipes.run.run_state` (a run's counters, clock and evaluations, checkpointed;
+  seeding, the run directory and the exit status, shared by the online and offline scripts),
+  :mod:`~torchrl_atq.recipes.run.relaunch` (what launching again in a run directory does),
+  :mod:`~torchrl_atq.recipes.run.checkpoint` (atomic checkpoints of anything with a state, their
+  manifests, RNG states, SIGTERM / Ctrl-C handling), :mod:`~torchrl_atq.recipes.run.sweep_signals`
+  (stopping a joblib sweep), :mod:`~torchrl_atq.recipes.run.provenance` (the code's git commit),
+  :mod:`~torchrl_atq.recipes.run.logging` (TorchRL loggers, metric averages and the progress bar),
+  :mod:`~torchrl_atq.recipes.run.resources` (what a run needs against what it has: memory and disk
+  for the replay buffer, free space before a checkpoint or a record, and the faults that stop it) and
+  :mod:`~torchrl_atq.recipes.run.finite` (the check that stops a run at its first non-finite loss
+  term, gradient norm, action or reward).
+* :mod:`~torchrl_atq.recipes.data` (offline data):
+  :mod:`~torchrl_atq.recipes.data.transitions` (the transition layout and its checks),
+  :mod:`~torchrl_atq.recipes.data.readers` (D4RL-format HDF5, Minari, D4RL through TorchRL),
+  :mod:`~torchrl_atq.recipes.data.writers` (HDF5 and Minari writers for ``make_dataset.py``),
+  :mod:`~torchrl_atq.recipes.data.scores` (D4RL reference returns, normalized scores),
+  :mod:`~torchrl_atq.recipes.data.rollouts` (policy rollouts and replay-buffer rows for those files)
+  and :mod:`~torchrl_atq.recipes.data.replay` (episode fractions, the replay buffer).
+* :mod:`~torchrl_atq.recipes.training` (what a run trains and evaluates):
+  :mod:`~torchrl_atq.recipes.training.models` (SAC actor / critic factories and the ATQ loss
+  factory), :mod:`~torchrl_atq.recipes.training.update` (the one gradient update step and its
+  CUDA-graph wrapper), :mod:`~torchrl_atq.recipes.training.baselines` (the offline baselines through
+  TorchRL's CQLLoss, IQLLoss and BCLoss, ``algo=cql|iql|bc``),
+  :mod:`~torchrl_atq.recipes.training.envs` (Gymnasium MuJoCo envs with the recipe's transforms) and
+  :mod:`~torchrl_atq.recipes.training.evaluation` (deterministic evaluation rollouts).
+* :mod:`~torchrl_atq.recipes.algorithms`: the recipes' algorithms, one module each (``algo=<name>``).
+* :mod:`~torchrl_atq.recipes.config`: validation of the Hydra configs, before anything is built.
 * :mod:`~torchrl_atq.recipes.factories`: the pieces of a run built from its config (models, loss,
   scheduler, update step, replay buffer, collector, logger), as TorchRL's sota ``utils.py`` do.
-* :mod:`~torchrl_atq.recipes.run_context`: a run's directory and files (config, checkpoints and
-  resume, logger, evaluations, summary, the closing message).
-* :mod:`~torchrl_atq.recipes.baselines`: the offline baselines through TorchRL's CQLLoss, IQLLoss
-  and BCLoss (``algo=cql|iql|bc``).
-* :mod:`~torchrl_atq.recipes.config`: validation of the Hydra configs, before anything is built.
-* :mod:`~torchrl_atq.recipes.envs`: Gymnasium MuJoCo envs with the recipe's transforms.
-* :mod:`~torchrl_atq.recipes.models`: SAC actor / critic factories and the ATQ loss factory.
-* :mod:`~torchrl_atq.recipes.evaluation`: deterministic evaluation rollouts.
-* :mod:`~torchrl_atq.recipes.checkpoint`: atomic checkpoints of anything with a state, resume,
-  SIGTERM / Ctrl-C handling.
-* :mod:`~torchrl_atq.recipes.logging`: TorchRL loggers, metric averages and the progress bar.
-* :mod:`~torchrl_atq.recipes.finite`: the check that stops a run at its first non-finite loss term,
-  gradient norm, action or reward.
-* :mod:`~torchrl_atq.recipes.resources`: what a run needs against what it has (memory and disk for
-  the replay buffer, free space before a checkpoint or a record), and the faults that stop it.
-* :mod:`~torchrl_atq.recipes.update`: the one gradient update step (and its CUDA-graph wrapper).
-* :mod:`~torchrl_atq.recipes.run_state`: a run's counters, clock and evaluations (checkpointed),
-  seeding, the run directory and the exit status, shared by the online and offline scripts.
-* :mod:`~torchrl_atq.recipes.restore`: the loss or the actor of a recipe checkpoint, rebuilt from
-  its recorded settings (behaviour policies, trained critics for the benchmarks).
-* Offline data: :mod:`~torchrl_atq.recipes.transitions` (the transition layout and its checks),
-  :mod:`~torchrl_atq.recipes.readers` (D4RL-format HDF5, Minari, D4RL through TorchRL),
-  :mod:`~torchrl_atq.recipes.scores` (D4RL reference returns, normalized scores),
-  :mod:`~torchrl_atq.recipes.replay` (episode fractions, the replay buffer),
-  :mod:`~torchrl_atq.recipes.writers` (HDF5 and Minari writers for ``make_dataset.py``),
-  :mod:`~torchrl_atq.recipes.rollouts` (policy rollouts and replay-buffer rows for those files) and
-  :mod:`~torchrl_atq.recipes.offline` (the offline config: checks, the dataset it names).
+* :mod:`~torchrl_atq.recipes.offline`: the offline config (checks, the dataset it names).
+* :mod:`~torchrl_atq.recipes.trained_models`: the loss, the actor or the evaluation policy of a
+  recipe checkpoint, rebuilt from its recorded settings (behaviour policies, trained critics for the
+  benchmarks).
 
 The core modules (``torchrl_atq.qmc`` ... ``torchrl_atq.loss``) never import from here.
 """

@@ -28,7 +28,7 @@ from typing import Any
 from torchrl_atq.estimators import ESTIMATORS, MAX_LEVEL_LIMIT, ONE_LEVEL_ESTIMATORS, TWO_LEVEL_ESTIMATORS
 from torchrl_atq.loss import ACTOR_CRITIC_CALLS, ACTOR_CRITIC_DTYPES
 from torchrl_atq.qmc import SCRAMBLES
-from torchrl_atq.recipes.models import ACTIVATIONS
+from torchrl_atq.recipes.training.models import ACTIVATIONS
 
 __all__ = [
     "ConfigError",
@@ -398,11 +398,11 @@ def check_optim_config(opt, c: Checker, required: Iterable[str] = ()) -> None:
 
 
 def check_compile_config(comp, c: Checker) -> None:
-    """``compile.compile`` (a bool), ``compile.scope`` (:data:`~torchrl_atq.recipes.update.COMPILE_SCOPES`)
+    """``compile.compile`` (a bool), ``compile.scope`` (:data:`~torchrl_atq.recipes.training.update.COMPILE_SCOPES`)
     and ``compile.backend`` (a torch.compile backend name)."""
     from torch._dynamo import list_backends
 
-    from torchrl_atq.recipes.update import COMPILE_SCOPES
+    from torchrl_atq.recipes.training.update import COMPILE_SCOPES
 
     if not isinstance(comp.compile, bool):
         c.fail(f"compile.compile must be true or false, got {comp.compile!r}.")

@@ -46,13 +46,13 @@ from torchrl.envs import EnvCreator
 from ..actor_term import SharedPointActorTerm
 from ..scheduler import BaseLevelScheduler
 from .algorithms import get_algorithm
-from .baselines import SAC_N_ALGOS, algo_settings, make_baseline_loss, recipe_common
 from .config import ADAPTIVE
-from .envs import make_env
-from .evaluation import GymnasiumEvalEnv
-from .logging import make_logger
-from .models import make_atq_loss, make_sac_models, shared_point_settings
-from .update import CudaGraphUpdate, SACUpdate
+from .run.logging import make_logger
+from .training.baselines import SAC_N_ALGOS, algo_settings, make_baseline_loss, recipe_common
+from .training.envs import make_env
+from .training.evaluation import GymnasiumEvalEnv
+from .training.models import make_atq_loss, make_sac_models, shared_point_settings
+from .training.update import CudaGraphUpdate, SACUpdate
 
 __all__ = [
     "collector_devices",
@@ -114,8 +114,8 @@ def _algorithm_of(cfg):
 
 
 def make_models(cfg: DictConfig, specs: dict, device: torch.device | str = "cpu"):
-    """``(actor, qvalue)`` for the env described by ``specs`` (:func:`~torchrl_atq.recipes.envs.env_specs`),
-    sized by ``cfg.network`` (:func:`~torchrl_atq.recipes.models.make_sac_models`); ``loss=crossq``:
+    """``(actor, qvalue)`` for the env described by ``specs`` (:func:`~torchrl_atq.recipes.training.envs.env_specs`),
+    sized by ``cfg.network`` (:func:`~torchrl_atq.recipes.training.models.make_sac_models`); ``loss=crossq``:
     BatchRenorm critics of ``loss.critic_num_cells`` units, ``loss=tqc``: ``loss.num_quantiles`` outputs.
     An algorithm with models of its own (TD3's deterministic actor, PPO's state-value critic, AWAC's
     Gaussian actor) builds them from its module of :mod:`~torchrl_atq.recipes.algorithms`."""
@@ -145,7 +145,7 @@ def make_loss_module(cfg: DictConfig, actor, qvalue, device: torch.device | str 
     with ``cfg.network.num_qvalue_nets`` critics, ``cfg.optim``'s alpha_init and gamma, ``cfg.loss``'s
     critic-call settings and a sampler stream seeded by ``cfg.seed``; an adaptive base level starts at
     ``M - 1`` (eq. 11 before any return is known). Another algorithm: its loss from its module of
-    :mod:`~torchrl_atq.recipes.algorithms` (offline: :func:`~torchrl_atq.recipes.baselines.make_baseline_loss`,
+    :mod:`~torchrl_atq.recipes.algorithms` (offline: :func:`~torchrl_atq.recipes.training.baselines.make_baseline_loss`,
     IQL needing ``specs`` for its value network; online: the module's ``make_loss`` with
     :func:`online_common`)."""
     if recipe_of(cfg) == "offline" and cfg.get("algo") is not None:  # the algorithm's own factory
@@ -200,7 +200,7 @@ def make_scheduler(cfg: DictConfig, loss) -> BaseLevelScheduler | None:
 
 
 def make_update(cfg: DictConfig, loss) -> SACUpdate:
-    """The :class:`~torchrl_atq.recipes.update.SACUpdate` of ``cfg.optim`` (``lr``, or the offline
+    """The :class:`~torchrl_atq.recipes.training.update.SACUpdate` of ``cfg.optim`` (``lr``, or the offline
     recipe's ``actor_lr`` / ``critic_lr``; ``alpha_lr``, weight decay, Adam's eps, clipping, Polyak)
     and ``cfg.compile`` where the config has one; Adam's betas and CrossQ's ``loss.policy_delay``. Keys a
     recipe does not have take SACUpdate's defaults.
@@ -244,7 +244,7 @@ def make_update(cfg: DictConfig, loss) -> SACUpdate:
 
 def make_update_step(cfg: DictConfig, update: SACUpdate):
     """What the online loop calls per update: ``update`` itself, or with ``compile.cudagraphs`` the
-    update captured in a CUDA graph (:class:`~torchrl_atq.recipes.update.CudaGraphUpdate`; fixed
+    update captured in a CUDA graph (:class:`~torchrl_atq.recipes.training.update.CudaGraphUpdate`; fixed
     shapes only, its counters and point sets kept right under replay)."""
     if not cfg.compile.cudagraphs:
         return update
@@ -254,7 +254,7 @@ def make_update_step(cfg: DictConfig, update: SACUpdate):
 def make_online_replay_buffer(cfg: DictConfig, device: torch.device | str = "cpu") -> TensorDictReplayBuffer:
     """An empty replay buffer of ``replay_buffer.size`` transitions in RAM (``storage: tensor``) or on
     disk under ``scratch_dir`` (``memmap``), sampling ``optim.batch_size``. The offline recipe's buffer
-    holds a dataset instead: :func:`~torchrl_atq.recipes.replay.make_replay_buffer`."""
+    holds a dataset instead: :func:`~torchrl_atq.recipes.data.replay.make_replay_buffer`."""
     rb = cfg.replay_buffer
     device = torch.device(device)
     if rb.storage == "memmap":
@@ -383,7 +383,7 @@ def make_collector(
     the frames still owed after ``frames_done`` (a resumed run), with ``collector.init_random_frames``
     of them random; ``num_workers > 1`` gives a MultiSyncCollector with one env process per worker, and
     ``num_envs > 1`` steps that many copies of the env as one batched env in each
-    (:func:`~torchrl_atq.recipes.envs.make_env`). The envs are seeded by ``seed + frames_done`` (plus
+    (:func:`~torchrl_atq.recipes.training.envs.make_env`). The envs are seeded by ``seed + frames_done`` (plus
     1000 per worker, plus ``i`` for copy ``i``), so a resumed run reseeds them deterministically.
     ``frames_per_batch``, ``total_frames`` and ``init_random_frames`` override the config's (an
     on-policy learner's batch, whole batches, no random frames). ``None`` when no frame is owed (a run
@@ -414,7 +414,7 @@ def make_collector(
 
 def make_eval_env(cfg: DictConfig, frames_done: int = 0, device: torch.device | str = "cpu"):
     """The online recipe's evaluation env, seeded by ``seed + 10_000 + frames_done``: a
-    :class:`~torchrl_atq.recipes.evaluation.GymnasiumEvalEnv` (the same returns as a TorchRL env
+    :class:`~torchrl_atq.recipes.training.evaluation.GymnasiumEvalEnv` (the same returns as a TorchRL env
     rollout, without its per-step tensordict work), feeding the policy on ``device``, with
     ``eval.num_envs`` copies stepped side by side."""
     return GymnasiumEvalEnv(

@@ -16,7 +16,6 @@ from __future__ import annotations
 import hashlib
 
 from torchrl_atq.recipes.algorithms import get_algorithm
-from torchrl_atq.recipes.baselines import OFFLINE_ALGOS
 from torchrl_atq.recipes.config import (
     ADAPTIVE,
     Checker,
@@ -30,10 +29,11 @@ from torchrl_atq.recipes.config import (
     resolve_device,
     resume_metadata,
 )
-from torchrl_atq.recipes.readers import SOURCES, load_dataset
-from torchrl_atq.recipes.replay import select_fraction
-from torchrl_atq.recipes.scores import reference_scores
-from torchrl_atq.recipes.transitions import OfflineDataset
+from torchrl_atq.recipes.data.readers import SOURCES, load_dataset
+from torchrl_atq.recipes.data.replay import select_fraction
+from torchrl_atq.recipes.data.scores import reference_scores
+from torchrl_atq.recipes.data.transitions import OfflineDataset
+from torchrl_atq.recipes.training.baselines import OFFLINE_ALGOS
 
 __all__ = [
     "SOURCES",
@@ -174,7 +174,7 @@ def offline_resume_metadata(cfg, specs: dict, dataset: OfflineDataset) -> dict:
 def reference_scores_from_config(ds, dataset: OfflineDataset) -> tuple[float, float, str]:
     """``(ref_min, ref_max, origin)`` normalizing the scores of the config's dataset: the config's
     overrides, else the file's metadata, else D4RL's table for the env family its names give
-    (:func:`~torchrl_atq.recipes.scores.reference_scores`)."""
+    (:func:`~torchrl_atq.recipes.data.scores.reference_scores`)."""
     return reference_scores(
         *(ds.get(k) for k in ("name", "dataset_id", "path")),
         dataset.name,

@@ -14,7 +14,7 @@ from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor
 
 from torchrl_atq.objectives import AWACLoss
 from torchrl_atq.recipes.algorithms.base import OfflineAlgorithm, register
-from torchrl_atq.recipes.models import _activation, make_sac_models
+from torchrl_atq.recipes.training.models import _activation, make_sac_models
 
 
 def make_models(settings, obs_dim, action_spec, network, device):

@@ -37,7 +37,7 @@ class Algorithm:
             with the ATQ term), else ``None``.
         update_loss_keys: the outputs the update step sums (``None``: every ``loss_*``).
         logged_keys: its own outputs logged as ``train/<key>`` beside the SAC family's.
-        update_settings: keywords of :class:`~torchrl_atq.recipes.update.SACUpdate` it fixes
+        update_settings: keywords of :class:`~torchrl_atq.recipes.training.update.SACUpdate` it fixes
             (TD3+BC: ``policy_delay=2``, ``delayed_target_update=True``).
         check: ``(settings, checker) -> None``: its own keys' checks (``checker.number`` ...).
         labels: ``estimator kind -> the run's label`` in the study tables.
@@ -48,7 +48,7 @@ class Algorithm:
             (a ``DatasetError``, before anything is written). ``None``: the replay buffer.
         make_update: offline: ``(settings, loss) -> update`` (``update(batch) -> outputs``,
             ``state_dict`` / ``load_state_dict``, ``optimizer``, ``num_updates``) in place of the
-            recipe's :class:`~torchrl_atq.recipes.update.SACUpdate` of ``optim.*``.
+            recipe's :class:`~torchrl_atq.recipes.training.update.SACUpdate` of ``optim.*``.
         make_eval_policy: offline: ``(settings, loss, dataset=None) -> policy`` evaluated in place of
             the actor (a Decision Transformer's return-conditioned context); ``dataset`` is the run's,
             ``None`` for a checkpoint's policy.
@@ -60,7 +60,7 @@ class Algorithm:
         make_learner: online, on-policy: ``(settings, loss, common) -> learner``, which trains on each
             collected batch itself (``learner.frames_per_batch``, ``learner.learn(batch) -> dict``,
             ``state_dict`` / ``load_state_dict``); ``None``: the replay buffer and
-            :class:`~torchrl_atq.recipes.update.SACUpdate` of the off-policy loop.
+            :class:`~torchrl_atq.recipes.training.update.SACUpdate` of the off-policy loop.
 
     Examples:
         >>> from torchrl_atq.recipes.algorithms import get_algorithm

@@ -6,7 +6,7 @@ from __future__ import annotations
 from torchrl.objectives import CQLLoss
 
 from torchrl_atq.recipes.algorithms.base import OfflineAlgorithm, register
-from torchrl_atq.recipes.models import actor_term_kwargs
+from torchrl_atq.recipes.training.models import actor_term_kwargs
 from torchrl_atq.sac_family import ATQCQLLoss
 
 

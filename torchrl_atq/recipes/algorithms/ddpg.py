@@ -13,7 +13,7 @@ from torchrl.objectives import DDPGLoss
 
 from torchrl_atq.recipes.algorithms.base import Algorithm, register
 from torchrl_atq.recipes.algorithms.td3 import gaussian_exploration
-from torchrl_atq.recipes.models import deterministic_actor_critic
+from torchrl_atq.recipes.training.models import deterministic_actor_critic
 
 #: the accepted values of ``algo.exploration``
 EXPLORATIONS = ("gaussian", "ou")

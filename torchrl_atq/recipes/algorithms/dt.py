@@ -4,7 +4,7 @@ actions), at TorchRL's sizes (``sota-implementations/decision_transformer``: 3 l
 units, context 20).
 
 Training batches are trajectory segments of ``algo.context`` steps drawn from the run's
-:class:`~torchrl_atq.recipes.transitions.OfflineDataset` by a :class:`SegmentSampler`: each ends at a
+:class:`~torchrl_atq.recipes.data.transitions.OfflineDataset` by a :class:`SegmentSampler`: each ends at a
 transition drawn uniformly (so an episode is drawn in proportion to its length, as CORL's sampler
 does), reaches back ``context - 1`` steps, and is padded with zeros before its episode's first step,
 those steps masked out of the loss (``"mask"``). Each step carries the observation, the action and the
@@ -17,11 +17,11 @@ and returns-to-go, padded with zeros in the same way: the return-to-go starts at
 and drops by each reward received. The target is ``algo.target_return`` or, when null,
 ``algo.target_return_factor`` times the best episode return of the loaded data (:func:`target_return`);
 it is stored in the loss (``loss.target_return``), so a checkpoint's policy
-(:func:`~torchrl_atq.recipes.restore.load_policy`) is conditioned on the same value.
+(:func:`~torchrl_atq.recipes.trained_models.load_policy`) is conditioned on the same value.
 
 Examples:
     >>> import torch
-    >>> from torchrl_atq.recipes.transitions import OfflineDataset, make_transitions
+    >>> from torchrl_atq.recipes.data.transitions import OfflineDataset, make_transitions
     >>> ep = torch.tensor([0, 0, 0, 1, 1])
     >>> ds = OfflineDataset(make_transitions(torch.zeros(5, 2), torch.zeros(5, 1), torch.tensor([1., 2., 3., 4., 5.]),
     ...     torch.zeros(5, 2), torch.zeros(5), torch.zeros(5), ep), "hdf5", "toy")
@@ -46,8 +46,8 @@ from torchrl.modules import DTActor, TanhModule
 from torchrl.objectives import DTLoss
 
 from torchrl_atq.recipes.algorithms.base import OfflineAlgorithm, register
-from torchrl_atq.recipes.transitions import DatasetError, OfflineDataset
-from torchrl_atq.recipes.update import SACUpdate
+from torchrl_atq.recipes.data.transitions import DatasetError, OfflineDataset
+from torchrl_atq.recipes.training.update import SACUpdate
 
 __all__ = [
     "DTEvalPolicy",
@@ -123,20 +123,20 @@ def make_loss(settings, actor, qvalue, common):
 
 # ----------------------------------------------------------------------------- segments
 def check_episodes(dataset: OfflineDataset, max_episode_steps: int | None = None) -> None:
-    """Refuse (:class:`~torchrl_atq.recipes.transitions.DatasetError`) a dataset without episode
+    """Refuse (:class:`~torchrl_atq.recipes.data.transitions.DatasetError`) a dataset without episode
     boundaries: one with an episode longer than the env's time limit ``max_episode_steps`` (its ends are
     missing: a D4RL-format file with no ``timeouts`` and no ``terminals`` reads as one episode), or one
     where every transition is its own episode (each row a terminal or a timeout: no trajectory).
 
     Examples:
-        >>> from torchrl_atq.recipes.transitions import make_transitions
+        >>> from torchrl_atq.recipes.data.transitions import make_transitions
         >>> ds = OfflineDataset(make_transitions(torch.zeros(6, 1), torch.zeros(6, 1), torch.zeros(6),
         ...     torch.zeros(6, 1), torch.zeros(6), torch.zeros(6), torch.zeros(6)), "hdf5", "one.hdf5")
         >>> check_episodes(ds, max_episode_steps=10)
         >>> check_episodes(ds, max_episode_steps=5)  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
-        torchrl_atq.recipes.transitions.DatasetError: one.hdf5: algo=dt needs the episodes' boundaries, ...
+        torchrl_atq.recipes.data.transitions.DatasetError: one.hdf5: algo=dt needs the episodes' boundaries, ...
     """
     lengths = _episode_lengths(dataset.data["episode"])
     longest = int(lengths.max())
@@ -193,7 +193,7 @@ class SegmentSampler:
         device: where the segments are made.
 
     Examples:
-        >>> from torchrl_atq.recipes.transitions import make_transitions
+        >>> from torchrl_atq.recipes.data.transitions import make_transitions
         >>> ds = OfflineDataset(make_transitions(torch.randn(8, 3), torch.rand(8, 2), torch.ones(8),
         ...     torch.randn(8, 3), torch.zeros(8), torch.zeros(8), torch.tensor([0] * 5 + [1] * 3)), "hdf5", "toy")
         >>> sampler = SegmentSampler(ds, context=4, batch_size=6, reward_scale=0.5, seed=0)
@@ -297,7 +297,7 @@ def target_return(settings, dataset: OfflineDataset) -> float:
     (``best + (factor - 1) * |best|``, which is the same for a positive best and lies above a negative one).
 
     Examples:
-        >>> from torchrl_atq.recipes.transitions import make_transitions
+        >>> from torchrl_atq.recipes.data.transitions import make_transitions
         >>> ds = OfflineDataset(make_transitions(torch.zeros(4, 1), torch.zeros(4, 1), torch.tensor([1., 2., 3., 9.]),
         ...     torch.zeros(4, 1), torch.zeros(4), torch.zeros(4), torch.tensor([0, 0, 1, 1])), "hdf5", "toy")
         >>> target_return({"target_return": None, "target_return_factor": 1.5}, ds)
@@ -315,7 +315,7 @@ class DTEvalPolicy:
     """The Decision Transformer's evaluation policy: per episode, the last ``context`` observations,
     actions and returns-to-go, fed to the actor at each step; the action of the last step is returned.
 
-    It is an episodic policy of :class:`~torchrl_atq.recipes.evaluation.GymnasiumEvalEnv`: the env calls
+    It is an episodic policy of :class:`~torchrl_atq.recipes.training.evaluation.GymnasiumEvalEnv`: the env calls
     :meth:`start_episode` when copy ``index`` resets (an empty context and the return-to-go at the target
     return), passes the copies' indices as ``"env_index"``, and calls :meth:`observe_reward` after each
     step (the return-to-go drops by the reward). A context is padded with zeros before the episode's first
@@ -451,7 +451,7 @@ def make_eval_policy(settings, loss, dataset: OfflineDataset | None = None) -> D
 
 # ----------------------------------------------------------------------------- update
 class DTUpdate(SACUpdate):
-    """:class:`~torchrl_atq.recipes.update.SACUpdate` with a linear learning-rate warm-up: update ``i``
+    """:class:`~torchrl_atq.recipes.training.update.SACUpdate` with a linear learning-rate warm-up: update ``i``
     (from 0) runs at ``lr * min((i + 1) / warmup_steps, 1)``, TorchRL's ``LambdaLR`` of its DT script.
     The factor follows from ``num_updates``, which the update's state dict holds: a resumed run goes on
     with the same learning rates.
@@ -551,7 +551,7 @@ register(
 
 def _checkpoint_policy(ckpt, device="cpu"):
     """A DT checkpoint's evaluation policy: its loss rebuilt and loaded, conditioned on the stored target."""
-    from torchrl_atq.recipes.restore import load_loss
+    from torchrl_atq.recipes.trained_models import load_loss
 
     loss, _ = load_loss(ckpt.path, device=device)
     settings = {key[len("algo.") :]: value for key, value in ckpt.settings.items() if key.startswith("algo.")}
@@ -559,7 +559,7 @@ def _checkpoint_policy(ckpt, device="cpu"):
 
 
 def _register_checkpoint_policy() -> None:
-    from torchrl_atq.recipes.restore import register_eval_policy
+    from torchrl_atq.recipes.trained_models import register_eval_policy
 
     register_eval_policy("dt")(_checkpoint_policy)
 

@@ -5,7 +5,7 @@ ATQ actor term on it (:class:`~torchrl_atq.sac_family.ATQEDACLoss`, label ``edac
 from __future__ import annotations
 
 from torchrl_atq.recipes.algorithms.base import OfflineAlgorithm, register
-from torchrl_atq.recipes.models import make_atq_loss
+from torchrl_atq.recipes.training.models import make_atq_loss
 
 
 def make_loss(settings, actor, qvalue, common):

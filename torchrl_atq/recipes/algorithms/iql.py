@@ -8,7 +8,7 @@ from torchrl.modules import MLP, ValueOperator
 from torchrl.objectives import IQLLoss
 
 from torchrl_atq.recipes.algorithms.base import OfflineAlgorithm, register
-from torchrl_atq.recipes.models import _activation
+from torchrl_atq.recipes.training.models import _activation
 
 
 def make_value_network(

@@ -32,7 +32,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from torchrl_atq.recipes.algorithms.base import Algorithm, register
-from torchrl_atq.recipes.models import ACTIVATIONS, _activation
+from torchrl_atq.recipes.training.models import ACTIVATIONS, _activation
 
 __all__ = [
     "LOGGED_KEYS",
@@ -238,7 +238,7 @@ class PPOLearner:
     ratio is 1, as if the statistics had been those of the collection.
 
     Examples:
-        >>> from torchrl_atq.recipes.envs import make_env
+        >>> from torchrl_atq.recipes.training.envs import make_env
         >>> from torchrl_atq.recipes.algorithms.ppo import DEFAULTS, make_learner, make_loss, make_models
         >>> _ = torch.manual_seed(0)
         >>> env = make_env("Pendulum-v1", seed=0)

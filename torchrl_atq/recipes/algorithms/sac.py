@@ -1,8 +1,8 @@
 """Online ``algo=sac``: the SAC family of the online recipe (the default). Its critic loss is the ``loss``
 group's (``loss=sac|crossq|tqc``: ATQSACLoss, ATQCrossQLoss, ATQTQCLoss) and its actor term the
 ``estimator`` group's, so ``estimator=sac`` is TorchRL's SACLoss and ``estimator=atq`` the paper's method.
-Its models and loss are the recipe's SAC-family factories (:func:`~torchrl_atq.recipes.models.make_sac_models`,
-:func:`~torchrl_atq.recipes.models.make_atq_loss`): ``make_loss`` and ``make_models`` are ``None`` here."""
+Its models and loss are the recipe's SAC-family factories (:func:`~torchrl_atq.recipes.training.models.make_sac_models`,
+:func:`~torchrl_atq.recipes.training.models.make_atq_loss`): ``make_loss`` and ``make_models`` are ``None`` here."""
 
 from __future__ import annotations
 

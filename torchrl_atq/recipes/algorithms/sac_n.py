@@ -5,7 +5,7 @@ name of SAC-N with ``estimator=atq`` (the paper's offline method; conf/offline/a
 from __future__ import annotations
 
 from torchrl_atq.recipes.algorithms.base import OfflineAlgorithm, register
-from torchrl_atq.recipes.models import make_atq_loss
+from torchrl_atq.recipes.training.models import make_atq_loss
 
 
 def make_loss(settings, actor, qvalue, common):

@@ -14,7 +14,7 @@ from torchrl.modules import AdditiveGaussianModule
 from torchrl.objectives import TD3Loss
 
 from torchrl_atq.recipes.algorithms.base import Algorithm, register
-from torchrl_atq.recipes.models import deterministic_actor_critic
+from torchrl_atq.recipes.training.models import deterministic_actor_critic
 
 #: the deterministic actor and the critic of the recipe's ``network`` sizes
 make_models = deterministic_actor_critic

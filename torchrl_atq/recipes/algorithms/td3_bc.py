@@ -9,7 +9,7 @@ from __future__ import annotations
 from torchrl.objectives import TD3BCLoss
 
 from torchrl_atq.recipes.algorithms.base import OfflineAlgorithm, register
-from torchrl_atq.recipes.models import deterministic_actor_critic
+from torchrl_atq.recipes.training.models import deterministic_actor_critic
 
 
 def make_loss(settings, actor, qvalue, common):

@@ -1,7 +1,7 @@
 """One recipe run's directory and everything written there, for both recipe scripts.
 
 :class:`RunContext` owns the run directory (a resumed run continues in its checkpoint's), the
-:class:`~torchrl_atq.recipes.run_state.RunState` (counters, clock, evaluations), the checkpoints
+:class:`~torchrl_atq.recipes.run.run_state.RunState` (counters, clock, evaluations), the checkpoints
 (what they hold and the resume from one), ``config.yaml``, the logger, ``evaluations.jsonl``,
 ``summary.json`` and the closing message (how to continue a stopped run). A recipe script builds
 its pieces, hands the ones with a state to :meth:`RunContext.restore`, and keeps only its loop.
@@ -46,9 +46,10 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from ..config import ConfigError
+from ..data.transitions import DatasetError
+from ..factories import make_run_logger
 from .checkpoint import Checkpointer, CheckpointError, find_checkpoint, hand_over_to_requeue, read_manifest
-from .config import ConfigError
-from .factories import make_run_logger
 from .finite import FiniteCheck, check_batch
 from .logging import close_logger, log_metrics, truncate_csv_logs
 from .provenance import code_commit
@@ -71,7 +72,6 @@ from .run_state import (
     resolve_run_dir,
 )
 from .sweep_signals import joblib_sweep_dir, sweep_stop_requested
-from .transitions import DatasetError
 
 __all__ = [
     "GPU_SIZED",
@@ -86,9 +86,9 @@ __all__ = [
     "skip_if_sweep_stopped",
 ]
 
-#: what refuses a run before it trains (a :class:`~torchrl_atq.recipes.relaunch.RunDirError` is a
-#: :class:`~torchrl_atq.recipes.checkpoint.CheckpointError`): :class:`exit_on_fault` prints the message
-#: without a traceback and exits with :data:`~torchrl_atq.recipes.run_state.EXIT_REFUSED`
+#: what refuses a run before it trains (a :class:`~torchrl_atq.recipes.run.relaunch.RunDirError` is a
+#: :class:`~torchrl_atq.recipes.run.checkpoint.CheckpointError`): :class:`exit_on_fault` prints the message
+#: without a traceback and exits with :data:`~torchrl_atq.recipes.run.run_state.EXIT_REFUSED`
 REFUSALS = (ConfigError, DatasetError, CheckpointError, ResourceError)
 #: set to ``1``, a refusal prints its Python traceback too (the variable Hydra reads for its own errors)
 TRACEBACK_ENV = "HYDRA_FULL_ERROR"
@@ -106,10 +106,10 @@ def exit_if_interrupted(summary: Mapping[str, Any]) -> None:
     """End the process when the run of ``summary`` stopped before its end; a recipe's Hydra ``main``
     calls it last. Inside a submitit job stopped by its preemption / time-limit signal or SIGTERM, the
     job is handed to submitit's own checkpoint-and-requeue handler (the requeued job continues from
-    the checkpoint just written, see :mod:`~torchrl_atq.recipes.relaunch`). In a job of a joblib sweep
+    the checkpoint just written, see :mod:`~torchrl_atq.recipes.run.relaunch`). In a job of a joblib sweep
     it returns: an exit there would make joblib end the other jobs before their checkpoints are written,
-    and the launcher exits with status 75 itself (:mod:`~torchrl_atq.recipes.sweep_signals`). Otherwise
-    the exit status is :data:`~torchrl_atq.recipes.run_state.EXIT_INTERRUPTED` (75, resumable)."""
+    and the launcher exits with status 75 itself (:mod:`~torchrl_atq.recipes.run.sweep_signals`). Otherwise
+    the exit status is :data:`~torchrl_atq.recipes.run.run_state.EXIT_INTERRUPTED` (75, resumable)."""
     if not summary["finished"]:
         hand_over_to_requeue(summary.get("interrupted"))  # returns only where no submitit handler is installed
         if joblib_sweep_dir() is not None:
@@ -118,23 +118,23 @@ def exit_if_interrupted(summary: Mapping[str, Any]) -> None:
 
 
 class exit_on_fault:
-    """Around a recipe's ``train`` in its Hydra ``main``: a :class:`~torchrl_atq.recipes.resources.RunFault`
+    """Around a recipe's ``train`` in its Hydra ``main``: a :class:`~torchrl_atq.recipes.run.resources.RunFault`
     (a full disk, a diverged update) ends the process with its message on stderr and its own exit status
-    (74, 65; :data:`~torchrl_atq.recipes.resources.EXIT_STATUSES`), without a traceback and without the
+    (74, 65; :data:`~torchrl_atq.recipes.run.resources.EXIT_STATUSES`), without a traceback and without the
     requeue hand-over of a requested stop: a SLURM or submitit requeue would meet the same fault again.
     In a job of a joblib sweep it prints the message and returns (an exit there would end the other jobs
     before their checkpoints; the run's ``summary.json`` records the fault).
 
     A refusal (:data:`REFUSALS`: a wrong setting, dataset or checkpoint, a run dir that cannot be
     continued, a replay buffer that cannot fit) ends the process the same way, with ``Refused:`` and the
-    message on stderr and :data:`~torchrl_atq.recipes.run_state.EXIT_REFUSED` (2). In a job of a Hydra
+    message on stderr and :data:`~torchrl_atq.recipes.run.run_state.EXIT_REFUSED` (2). In a job of a Hydra
     multirun (any launcher) a refusal is raised on as before, to Hydra's ``run_job``, which records that
     job as failed while the sweep's other jobs run. With ``HYDRA_FULL_ERROR=1`` (:data:`TRACEBACK_ENV`)
     a refusal's traceback is printed above its message, with the same exit status (a fault never prints one).
 
     Examples:
         >>> from torchrl_atq.recipes.config import ConfigError
-        >>> from torchrl_atq.recipes.resources import NoSpaceError
+        >>> from torchrl_atq.recipes.run.resources import NoSpaceError
         >>> with exit_on_fault():
         ...     raise NoSpaceError("No space left in 'runs': ...")
         Traceback (most recent call last):
@@ -244,7 +244,7 @@ def gpu_sized_line(cfg: DictConfig) -> str | None:
 def skip_if_sweep_stopped() -> bool:
     """``True`` (and one line saying so) when this is a job of a joblib sweep whose launcher was told to
     stop before the job began: the recipe's ``main`` returns without starting the run, which the same
-    command launched again starts (:mod:`~torchrl_atq.recipes.sweep_signals`)."""
+    command launched again starts (:mod:`~torchrl_atq.recipes.run.sweep_signals`)."""
     name = sweep_stop_requested()
     if name is not None:
         print(f"Not started: the sweep was stopped by {name}; launch it again to run this job.", flush=True)
@@ -278,18 +278,18 @@ def _remove_dead_writers_leftovers(root: Path) -> None:
 class RunContext:
     """The run directory, run state, checkpoints, logger and summary of one recipe run.
 
-    Creating it prepares the process (:func:`~torchrl_atq.recipes.run_state.prepare_process`: the
+    Creating it prepares the process (:func:`~torchrl_atq.recipes.run.run_state.prepare_process`: the
     device, torch's CPU threads, the seeds of torch, NumPy and ``random``) and the run directory.
 
     Args:
         cfg: the run's Hydra config (``device``, ``num_threads``, ``seed``, ``resume``,
             ``checkpoint.keep`` and ``logger.*`` are read here).
         run_dir: where the run writes; with ``cfg.resume`` the run continues in the directory
-            of the checkpoint it names instead (:func:`~torchrl_atq.recipes.run_state.resolve_run_dir`).
+            of the checkpoint it names instead (:func:`~torchrl_atq.recipes.run.run_state.resolve_run_dir`).
             Without it, a ``run_dir`` that already holds a run is continued from its latest checkpoint,
             left as it is if finished, or refused if it has records but no usable checkpoint;
             ``cfg.restart`` (default false) moves its records aside and starts over
-            (:func:`~torchrl_atq.recipes.relaunch.plan_launch`).
+            (:func:`~torchrl_atq.recipes.run.relaunch.plan_launch`).
         unit: what the run's step counts, ``"frames"`` (online) or ``"updates"`` (offline).
         announce: print the run dir, as the run's first line, and on a CPU the line that says a preset is
             sized for a GPU (:func:`gpu_sized_line`); the recipe scripts ask for them.
@@ -355,7 +355,7 @@ class RunContext:
         checkpoint does not fit or is already at ``total``, the config value ``total_key``). Then
         write ``config.yaml``: only once a checkpoint is known to fit, so a refused resume leaves the
         run's record intact. ``metadata_defaults``: the values of settings that older checkpoints do not
-        record (:class:`~torchrl_atq.recipes.checkpoint.Checkpointer`)."""
+        record (:class:`~torchrl_atq.recipes.run.checkpoint.Checkpointer`)."""
         self._objects = {name: obj for name, obj in objects.items() if obj is not None}
         self._buffers = buffers
         self.checkpointer = Checkpointer(
@@ -420,7 +420,7 @@ class RunContext:
         return summary
 
     def release(self) -> None:
-        """Let other processes launch into the run dir (:func:`~torchrl_atq.recipes.relaunch.lock_run_dir`);
+        """Let other processes launch into the run dir (:func:`~torchrl_atq.recipes.run.relaunch.lock_run_dir`);
         :meth:`finish` and :meth:`finished_summary` call it, and the system does when the process ends."""
         if self._lock is not None:
             self._lock.close()
@@ -458,13 +458,13 @@ class RunContext:
             return None
 
     def check_batch(self, batch) -> None:
-        """Stop (:class:`~torchrl_atq.recipes.finite.NonFiniteError`) at a collected batch with non-finite
-        rewards or actions (:func:`~torchrl_atq.recipes.finite.check_batch`); the run's frames include it."""
+        """Stop (:class:`~torchrl_atq.recipes.run.finite.NonFiniteError`) at a collected batch with non-finite
+        rewards or actions (:func:`~torchrl_atq.recipes.run.finite.check_batch`); the run's frames include it."""
         check_batch(batch, frames=self.state.frames, last_checkpoint=self.last_checkpoint)
 
     @contextlib.contextmanager
     def stop_on_faults(self, *close):
-        """Around a recipe's loop: on a :class:`~torchrl_atq.recipes.resources.RunFault`, call each of
+        """Around a recipe's loop: on a :class:`~torchrl_atq.recipes.run.resources.RunFault`, call each of
         ``close`` (``None`` entries skipped: the progress bar's, the envs' and the collector's close), then
         :meth:`stop_on_fault`, and let the fault go on to :class:`exit_on_fault`."""
         try:

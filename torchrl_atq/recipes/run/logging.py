@@ -23,7 +23,7 @@ from pathlib import Path
 from torchrl.record.loggers import Logger, get_logger
 from torchrl.record.loggers.csv import CSVLogger
 
-from torchrl_atq.recipes.resources import append_line, write_file_atomic
+from torchrl_atq.recipes.run.resources import append_line, write_file_atomic
 
 __all__ = [
     "ESTIMATE_AFTER_UPDATES",

@@ -19,8 +19,8 @@ setting writes one at each evaluation (:func:`eval_video_path`).
 
 Examples:
     >>> import torch
-    >>> from torchrl_atq.recipes.envs import make_env, env_specs
-    >>> from torchrl_atq.recipes.models import make_sac_models
+    >>> from torchrl_atq.recipes.training.envs import make_env, env_specs
+    >>> from torchrl_atq.recipes.training.models import make_sac_models
     >>> env = make_env("InvertedPendulum-v5", seed=0)
     >>> s = env_specs(env)
     >>> actor, _ = make_sac_models(s["obs_dim"], s["action_spec"], num_cells=8, depth=1)
@@ -369,7 +369,7 @@ def evaluate(
     For a TanhNormal actor that is ``tanh(loc)`` rescaled to the action bounds (TanhNormal has no
     ``mean``). Each episode stops at termination/truncation or after ``max_steps`` steps. ``policy`` is
     any callable from a TensorDict holding the observation to one holding the action (an algorithm's
-    evaluation policy: :func:`~torchrl_atq.recipes.restore.load_policy`).
+    evaluation policy: :func:`~torchrl_atq.recipes.trained_models.load_policy`).
 
     ``video``: an mp4 path for the first episode (a :class:`GymnasiumEvalEnv` only; :func:`write_video`),
     ``length + 1`` frames; the returns are those of the same evaluation without a video.

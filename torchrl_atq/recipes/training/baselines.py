@@ -16,7 +16,7 @@ Examples:
     >>> import torch
     >>> from omegaconf import OmegaConf
     >>> from torchrl.data import Bounded
-    >>> from torchrl_atq.recipes.models import make_sac_models
+    >>> from torchrl_atq.recipes.training.models import make_sac_models
     >>> spec = Bounded(-torch.ones(2), torch.ones(2), (2,))
     >>> actor, qvalue = make_sac_models(3, spec, num_cells=16)
     >>> cfg = OmegaConf.create({"algo": {"name": "iql", "temperature": 3.0, "expectile": 0.7, "num_qvalue_nets": 2},
@@ -34,7 +34,7 @@ from omegaconf import OmegaConf
 
 from torchrl_atq.recipes.algorithms import ALGORITHMS, get_algorithm
 from torchrl_atq.recipes.algorithms.iql import make_value_network
-from torchrl_atq.recipes.models import shared_point_settings
+from torchrl_atq.recipes.training.models import shared_point_settings
 
 __all__ = [
     "BASELINE_ALGOS",

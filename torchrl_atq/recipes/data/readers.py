@@ -1,4 +1,4 @@
-"""Readers of offline datasets: each returns an :class:`~torchrl_atq.recipes.transitions.OfflineDataset`.
+"""Readers of offline datasets: each returns an :class:`~torchrl_atq.recipes.data.transitions.OfflineDataset`.
 
 * :func:`read_d4rl_hdf5` -- a local D4RL-format ``.hdf5`` file read with h5py, with the rows,
   rewards and terminals of ``d4rl.qlearning_dataset``: the last row is dropped, rows with
@@ -11,7 +11,7 @@
 * :func:`load_dataset` -- one of the three by name (:data:`SOURCES`).
 
 A file that cannot be read (missing field, length or size mismatch, NaN/inf, a damaged HDF5
-file) raises :class:`~torchrl_atq.recipes.transitions.DatasetError` naming the file and what was wrong.
+file) raises :class:`~torchrl_atq.recipes.data.transitions.DatasetError` naming the file and what was wrong.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from torchrl_atq.recipes.scores import D4RL_ENV_IDS, env_family
-from torchrl_atq.recipes.transitions import (
+from torchrl_atq.recipes.data.scores import D4RL_ENV_IDS, env_family
+from torchrl_atq.recipes.data.transitions import (
     DatasetError,
     DatasetNotFoundError,
     OfflineDataset,

@@ -1,7 +1,7 @@
 """Trained models from a recipe checkpoint: the whole loss (actor, critics, alpha) or the actor alone.
 
 A run of ``sota_scripts/atq_sac_online.py`` (or ``atq_sac_offline.py``) writes
-``<run>/checkpoints/step_N/`` (:mod:`~torchrl_atq.recipes.checkpoint`): ``state.pt`` holds the
+``<run>/checkpoints/step_N/`` (:mod:`~torchrl_atq.recipes.run.checkpoint`): ``state.pt`` holds the
 loss's state dict and ``manifest.json`` the run's resolved settings, flattened (``env.name``,
 ``network.*``, ``estimator.*``, ...; the same values as ``<run>/config.yaml``). :func:`load_loss`
 rebuilds the env's specs, the networks and the loss from those settings with the recipes' own
@@ -25,9 +25,9 @@ return its run's settings name.
 
 Examples:
     >>> import tempfile
-    >>> from torchrl_atq.recipes.checkpoint import Checkpointer
-    >>> from torchrl_atq.recipes.envs import env_specs, make_env
-    >>> from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
+    >>> from torchrl_atq.recipes.run.checkpoint import Checkpointer
+    >>> from torchrl_atq.recipes.training.envs import env_specs, make_env
+    >>> from torchrl_atq.recipes.training.models import make_atq_loss, make_sac_models
     >>> specs = env_specs(make_env("InvertedPendulum-v5"))
     >>> actor, qvalue = make_sac_models(specs["obs_dim"], specs["action_spec"], num_cells=8, depth=1)
     >>> settings = {"env.name": "InvertedPendulum-v5", "seed": 0, "network.num_cells": 8, "network.depth": 1,
@@ -58,7 +58,7 @@ from typing import Any
 
 import torch
 
-from torchrl_atq.recipes.checkpoint import Checkpointer, CheckpointError, read_manifest
+from torchrl_atq.recipes.run.checkpoint import Checkpointer, CheckpointError, read_manifest
 
 __all__ = [
     "CALL_SETTINGS",
@@ -205,8 +205,8 @@ def load_loss(path: str | os.PathLike, *, device: torch.device | str = "cpu") ->
         CheckpointError: no checkpoint at ``path``, a corrupt one, missing settings, or weights that
         do not fit the rebuilt networks (the message says which).
     """
-    from torchrl_atq.recipes.envs import env_specs, make_env
     from torchrl_atq.recipes.factories import make_loss_module, make_models
+    from torchrl_atq.recipes.training.envs import env_specs, make_env
 
     ckpt = read_recipe_checkpoint(path)
     probe = make_env(ckpt.env_id)
@@ -287,7 +287,7 @@ def eval_policy_loader(ckpt: RecipeCheckpoint) -> Callable[[RecipeCheckpoint, to
     known = sorted({*EVAL_POLICIES, *ALGORITHMS, *ONLINE_ALGORITHMS})
     raise CheckpointError(
         f"{ckpt.describe()} was trained by algorithm {algorithm!r}, which has no evaluation policy here; "
-        f"known: {', '.join(known)} (torchrl_atq.recipes.restore.register_eval_policy adds one)."
+        f"known: {', '.join(known)} (torchrl_atq.recipes.trained_models.register_eval_policy adds one)."
     )
 
 

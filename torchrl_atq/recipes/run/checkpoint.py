@@ -33,7 +33,7 @@ Examples:
     >>> Checkpointer(root, metadata={"env": "Ant-v5"}).load(path, {"net": net2})
     Traceback (most recent call last):
     ...
-    torchrl_atq.recipes.checkpoint.CheckpointError: Checkpoint ... does not match this run: env: ...
+    torchrl_atq.recipes.run.checkpoint.CheckpointError: Checkpoint ... does not match this run: env: ...
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from torchrl_atq.recipes.resources import is_no_space, no_space_error, require_space
+from torchrl_atq.recipes.run.resources import is_no_space, no_space_error, require_space
 
 __all__ = [
     "CheckpointError",
@@ -294,7 +294,7 @@ class Checkpointer:
         Before anything is written, the space it needs (the serialized state, each buffer's files as
         laid out from the live storage or, where that is unknown, as the last manifest recorded them)
         is checked against the free space of :attr:`root`'s filesystem: if it does not fit,
-        :class:`~torchrl_atq.recipes.resources.NoSpaceError` is raised and nothing is written. A
+        :class:`~torchrl_atq.recipes.run.resources.NoSpaceError` is raised and nothing is written. A
         write that fails anyway on a full disk (another writer) removes its temporary directory and
         raises the same error; the previous checkpoint and ``latest`` are left as they were. The
         buffers' memory-mapped files are allocated on the disk (``posix_fallocate``) before they are
@@ -394,7 +394,7 @@ class Checkpointer:
         """Remove the temporary checkpoint directories (``.tmp-step_*-<pid>``) and ``latest`` files
         (``.latest-<pid>``) that writers which ended while saving left under :attr:`root`; returns each
         one removed with its size in bytes. Call it only while holding the run dir's lock
-        (:func:`~torchrl_atq.recipes.relaunch.lock_run_dir`): every writer of a run dir holds it, so
+        (:func:`~torchrl_atq.recipes.run.relaunch.lock_run_dir`): every writer of a run dir holds it, so
         none of them is alive then."""
         removed = []
         if not self.root.is_dir():
@@ -561,7 +561,7 @@ class GracefulInterrupt:
     ``KeyboardInterrupt`` at once. The previous handlers (inside a submitit job, submitit's own) are
     restored on exit, and :func:`hand_over_to_requeue` passes a SIGTERM or preemption stop on to
     submitit's requeue handler. A stop that a joblib sweep worker received before the block (kept by
-    :class:`~torchrl_atq.recipes.sweep_signals.PendingStop`) counts as requested on entry. Only
+    :class:`~torchrl_atq.recipes.run.sweep_signals.PendingStop`) counts as requested on entry. Only
     installed in the main thread (elsewhere it is a no-op flag).
 
     Examples:

@@ -8,7 +8,7 @@ The same command run twice in the same run dir (an up-arrow in a shell, a sweep 
 * a run whose latest checkpoint is unfinished: it continues from that checkpoint, as ``resume=`` does;
 * a finished run: a ``summary.json`` that says finished where no checkpoint was kept is left as it is
   (:attr:`LaunchPlan.finished`); a latest checkpoint at the run's total is found finished by
-  :meth:`~torchrl_atq.recipes.run_context.RunContext.restore`, after checking it is this run's;
+  :meth:`~torchrl_atq.recipes.run.run_context.RunContext.restore`, after checking it is this run's;
 * records without a usable checkpoint (killed before its first checkpoint, a corrupt latest
   checkpoint): refused with :class:`RunDirError`, whose message names ``restart=true`` (and
   ``resume=<older checkpoint>`` where one exists). Nothing is appended to such a dir.
@@ -33,7 +33,7 @@ Examples:
     >>> plan_launch(root / "run")
     Traceback (most recent call last):
     ...
-    torchrl_atq.recipes.relaunch.RunDirError: ... restart=true ...
+    torchrl_atq.recipes.run.relaunch.RunDirError: ... restart=true ...
     >>> plan = plan_launch(root / "run", restart=True)
     >>> plan.kind, plan.moved_to.parent.name, sorted(p.name for p in plan.moved_to.iterdir())
     ('new', '.restarted', ['evaluations.jsonl'])
@@ -50,7 +50,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from torchrl_atq.recipes.checkpoint import CheckpointError, find_checkpoint, read_manifest
+from torchrl_atq.recipes.run.checkpoint import CheckpointError, find_checkpoint, read_manifest
 
 __all__ = [
     "LOCK_FILE",

@@ -13,7 +13,7 @@ checkpoint's number, what the intervals ``eval.interval_*`` / ``checkpoint.inter
 
 Examples:
     >>> import tempfile, torch
-    >>> from torchrl_atq.recipes.checkpoint import Checkpointer
+    >>> from torchrl_atq.recipes.run.checkpoint import Checkpointer
     >>> state = RunState(unit="updates")
     >>> state.start_clock()
     >>> state.updates = 10
@@ -45,10 +45,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from torchrl_atq.recipes.checkpoint import Checkpointer, CheckpointError, find_checkpoint, read_manifest
 from torchrl_atq.recipes.config import resolve_device
-from torchrl_atq.recipes.logging import truncate_csv_logs
-from torchrl_atq.recipes.resources import append_line, write_file_atomic
+from torchrl_atq.recipes.run.checkpoint import Checkpointer, CheckpointError, find_checkpoint, read_manifest
+from torchrl_atq.recipes.run.logging import truncate_csv_logs
+from torchrl_atq.recipes.run.resources import append_line, write_file_atomic
 
 __all__ = [
     "EXIT_INTERRUPTED",
@@ -106,7 +106,7 @@ def resolve_run_dir(resume: str | os.PathLike | None, run_dir: str | os.PathLike
     """``(run dir, checkpoint to resume or None)``.
 
     Without ``resume`` the run writes to ``run_dir``. With it (a run dir, its ``checkpoints/`` dir
-    or one checkpoint, see :func:`~torchrl_atq.recipes.checkpoint.find_checkpoint`), the run
+    or one checkpoint, see :func:`~torchrl_atq.recipes.run.checkpoint.find_checkpoint`), the run
     continues in the directory that holds the checkpoint's ``checkpoints/``.
     """
     if not resume:
@@ -320,7 +320,7 @@ class RunState:
     ) -> None:
         """Restore ``objects``, ``buffers`` and this state from the checkpoint at ``path``.
 
-        Raises :class:`~torchrl_atq.recipes.checkpoint.CheckpointError` if the checkpoint does not
+        Raises :class:`~torchrl_atq.recipes.run.checkpoint.CheckpointError` if the checkpoint does not
         fit (see :meth:`Checkpointer.load`), was written by an older version of the recipes, its
         run state cannot be read, or it is a finished run of ``total`` steps (the config value
         ``total_key``; :meth:`is_final`): nothing would be left to run.
@@ -345,7 +345,7 @@ class RunState:
 
 
 def checkpoint_is_final(manifest: Mapping[str, Any], total: int) -> bool:
-    """Whether a checkpoint (its :func:`~torchrl_atq.recipes.checkpoint.read_manifest`) holds a finished
+    """Whether a checkpoint (its :func:`~torchrl_atq.recipes.run.checkpoint.read_manifest`) holds a finished
     run of ``total`` steps: :meth:`RunState.is_final` on its counters. A checkpoint at ``total`` whose
     run stopped before its final evaluation, or with updates owed, is not final: launched again, it
     continues. Without a readable run state (older code), reaching ``total`` counts as final.

@@ -1,9 +1,9 @@
 """Writers of offline datasets (used by ``sota_scripts/make_dataset.py``): D4RL-format ``.hdf5``
-files and local Minari datasets, both readable by :mod:`torchrl_atq.recipes.readers`.
+files and local Minari datasets, both readable by :mod:`torchrl_atq.recipes.data.readers`.
 
 Examples:
     >>> import tempfile, numpy as np
-    >>> from torchrl_atq.recipes.readers import read_d4rl_hdf5
+    >>> from torchrl_atq.recipes.data.readers import read_d4rl_hdf5
     >>> p = write_d4rl_hdf5(f"{tempfile.mkdtemp()}/d.hdf5", observations=np.zeros((4, 2)),
     ...     actions=np.zeros((4, 1)), rewards=np.ones(4), terminals=np.zeros(4, bool),
     ...     timeouts=np.array([0, 0, 0, 1], bool), next_observations=np.ones((4, 2)),
@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from torchrl_atq.recipes.resources import is_no_space, no_space_error, require_space
-from torchrl_atq.recipes.transitions import DatasetError, check_finite
+from torchrl_atq.recipes.data.transitions import DatasetError, check_finite
+from torchrl_atq.recipes.run.resources import is_no_space, no_space_error, require_space
 
 __all__ = ["write_d4rl_hdf5", "write_minari"]
 
@@ -44,7 +44,7 @@ def write_d4rl_hdf5(
     Every per-row field must have the same length; values must be finite. Written to a temporary
     file first and moved into place, so a crash never leaves a half-written dataset. A file that may
     not fit on its filesystem (its uncompressed size), or a write that fails on a full disk, raises
-    :class:`~torchrl_atq.recipes.resources.NoSpaceError` and leaves nothing behind.
+    :class:`~torchrl_atq.recipes.run.resources.NoSpaceError` and leaves nothing behind.
     """
     import h5py
 

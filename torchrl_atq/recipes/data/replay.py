@@ -2,7 +2,7 @@
 
 Examples:
     >>> import torch
-    >>> from torchrl_atq.recipes.transitions import OfflineDataset, make_transitions
+    >>> from torchrl_atq.recipes.data.transitions import OfflineDataset, make_transitions
     >>> ep = torch.arange(10).repeat_interleave(3)  # 10 episodes of 3 steps
     >>> ds = OfflineDataset(make_transitions(torch.randn(30, 2), torch.rand(30, 1), torch.randn(30),
     ...     torch.randn(30, 2), torch.zeros(30), torch.zeros(30), ep), "hdf5", "toy")
@@ -16,7 +16,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDict
 
-from torchrl_atq.recipes.transitions import DatasetError, OfflineDataset
+from torchrl_atq.recipes.data.transitions import DatasetError, OfflineDataset
 
 __all__ = ["make_replay_buffer", "select_fraction"]
 
@@ -29,7 +29,7 @@ def select_fraction(dataset: OfflineDataset, fraction: float, seed: int = 0) -> 
     metadata records the fraction, seed and episode counts.
 
     Examples:
-        >>> from torchrl_atq.recipes.transitions import make_transitions
+        >>> from torchrl_atq.recipes.data.transitions import make_transitions
         >>> ep = torch.arange(10).repeat_interleave(3)  # 10 episodes of 3 steps
         >>> ds = OfflineDataset(make_transitions(torch.zeros(30, 1), torch.zeros(30, 1), torch.zeros(30),
         ...     torch.zeros(30, 1), torch.zeros(30), torch.zeros(30), ep), "hdf5", "toy")

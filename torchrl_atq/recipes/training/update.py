@@ -19,7 +19,7 @@ Examples:
     >>> import torch
     >>> from torchrl.data import Bounded
     >>> from tensordict import TensorDict
-    >>> from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
+    >>> from torchrl_atq.recipes.training.models import make_atq_loss, make_sac_models
     >>> spec = Bounded(-torch.ones(2), torch.ones(2), (2,))
     >>> actor, qvalue = make_sac_models(3, spec, num_cells=16)
     >>> loss = make_atq_loss(actor, qvalue, estimator="qmc", max_level=3, base_level=2, seed=0)
@@ -253,7 +253,7 @@ class CudaGraphUpdate:
         >>> import warnings
         >>> import torch
         >>> from torchrl.data import Bounded
-        >>> from torchrl_atq.recipes.models import make_atq_loss, make_sac_models
+        >>> from torchrl_atq.recipes.training.models import make_atq_loss, make_sac_models
         >>> spec = Bounded(-torch.ones(2), torch.ones(2), (2,))
         >>> actor, qvalue = make_sac_models(3, spec, num_cells=8)
         >>> loss = make_atq_loss(actor, qvalue, estimator="qmc", max_level=3, base_level=2, seed=0)
@@ -267,7 +267,7 @@ class CudaGraphUpdate:
     def __init__(self, update: SACUpdate, *, warmup: int = 5) -> None:
         from tensordict.nn import CudaGraphModule
 
-        from ..estimators import TWO_LEVEL_ESTIMATORS
+        from ...estimators import TWO_LEVEL_ESTIMATORS
 
         if update.policy_delay > 1:
             raise ValueError(

@@ -22,7 +22,7 @@ Examples:
     >>> check(TensorDict({"loss_actor": torch.tensor(1.0), "loss_qvalue": torch.tensor(float("nan"))}))
     Traceback (most recent call last):
     ...
-    torchrl_atq.recipes.finite.NonFiniteError: Update 2 gave a non-finite loss_qvalue (nan): ...
+    torchrl_atq.recipes.run.finite.NonFiniteError: Update 2 gave a non-finite loss_qvalue (nan): ...
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from torchrl_atq.recipes.resources import RunFault
+from torchrl_atq.recipes.run.resources import RunFault
 
 __all__ = ["DEVICE_CHECK_EVERY", "EXIT_DIVERGED", "FiniteCheck", "NonFiniteError", "check_batch", "watched_keys"]
 
@@ -96,7 +96,7 @@ class FiniteCheck:
         >>> check(TensorDict({"loss_actor": torch.tensor(1.0), "grad_norm_actor": torch.tensor(float("inf"))}))
         Traceback (most recent call last):
         ...
-        torchrl_atq.recipes.finite.NonFiniteError: Update 12 gave a non-finite grad_norm_actor (inf): ...
+        torchrl_atq.recipes.run.finite.NonFiniteError: Update 12 gave a non-finite grad_norm_actor (inf): ...
     """
 
     def __init__(
