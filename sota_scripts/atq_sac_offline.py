@@ -36,9 +36,9 @@ from torchrl_atq.recipes.offline import (
     offline_resume_metadata,
     reference_scores_from_config,
 )
-from torchrl_atq.recipes.run.checkpoint import GracefulInterrupt
 from torchrl_atq.recipes.run.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar, RunEstimate
 from torchrl_atq.recipes.run.run_context import RunContext, exit_if_interrupted, exit_on_fault, skip_if_sweep_stopped
+from torchrl_atq.recipes.run.signals import GracefulInterrupt
 from torchrl_atq.recipes.training.baselines import algo_label, algo_settings
 from torchrl_atq.recipes.training.envs import env_specs, make_env
 from torchrl_atq.recipes.training.evaluation import GymnasiumEvalEnv, eval_video_path, evaluate

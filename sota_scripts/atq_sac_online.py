@@ -48,7 +48,7 @@ from torchrl_atq.recipes.factories import (
     online_algorithm,
     replay_keys,
 )
-from torchrl_atq.recipes.run.checkpoint import GracefulInterrupt, get_rng_state, set_rng_state
+from torchrl_atq.recipes.run.checkpoint import get_rng_state, set_rng_state
 from torchrl_atq.recipes.run.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar, RunEstimate
 from torchrl_atq.recipes.run.resources import check_buffer_fits, transition_bytes
 from torchrl_atq.recipes.run.run_context import (
@@ -58,6 +58,7 @@ from torchrl_atq.recipes.run.run_context import (
     shown_path,
     skip_if_sweep_stopped,
 )
+from torchrl_atq.recipes.run.signals import GracefulInterrupt
 from torchrl_atq.recipes.training.envs import env_specs, make_env
 from torchrl_atq.recipes.training.evaluation import eval_video_path, evaluate
 

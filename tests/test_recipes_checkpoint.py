@@ -16,12 +16,12 @@ from torchrl_atq import BaseLevelScheduler, SobolNormalSampler
 from torchrl_atq.recipes.run.checkpoint import (
     Checkpointer,
     CheckpointError,
-    GracefulInterrupt,
     find_checkpoint,
     get_rng_state,
     set_rng_state,
 )
 from torchrl_atq.recipes.run.logging import read_scalars, truncate_csv_logs
+from torchrl_atq.recipes.run.signals import GracefulInterrupt
 
 
 def _buffer(n):
@@ -200,7 +200,7 @@ def test_a_joblib_launcher_stops_on_the_preemption_signal_the_runs_handle(tmp_pa
 
     from omegaconf import OmegaConf
 
-    from torchrl_atq.recipes.run.checkpoint import stop_signals
+    from torchrl_atq.recipes.run.signals import stop_signals
     from torchrl_atq.recipes.run.sweep_signals import STOP_FILE, ForwardStopToWorkers
 
     monkeypatch.setenv("SUBMITIT_PREEMPT_SIGNAL", "USR1")

@@ -9,7 +9,8 @@ One job per module, in three folders by concern and four modules at the top:
   seeding, the run directory and the exit status, shared by the online and offline scripts),
   :mod:`~torchrl_atq.recipes.run.relaunch` (what launching again in a run directory does),
   :mod:`~torchrl_atq.recipes.run.checkpoint` (atomic checkpoints of anything with a state, their
-  manifests, RNG states, SIGTERM / Ctrl-C handling), :mod:`~torchrl_atq.recipes.run.sweep_signals`
+  manifests, RNG states), :mod:`~torchrl_atq.recipes.run.signals` (SIGTERM / preemption / Ctrl-C
+  handling, the hand-over to submitit's requeue), :mod:`~torchrl_atq.recipes.run.sweep_signals`
   (stopping a joblib sweep), :mod:`~torchrl_atq.recipes.run.provenance` (the code's git commit),
   :mod:`~torchrl_atq.recipes.run.logging` (TorchRL loggers, metric averages and the progress bar),
   :mod:`~torchrl_atq.recipes.run.resources` (what a run needs against what it has: memory and disk

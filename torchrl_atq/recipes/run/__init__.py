@@ -7,7 +7,9 @@
 * :mod:`~torchrl_atq.recipes.run.relaunch`: what launching a recipe again in a run directory that
   already holds a run does (continue, finished, refused), and the run dir's lock.
 * :mod:`~torchrl_atq.recipes.run.checkpoint`: atomic checkpoints of anything with a state, their
-  manifests, RNG states, SIGTERM / Ctrl-C handling.
+  manifests, RNG states.
+* :mod:`~torchrl_atq.recipes.run.signals`: SIGTERM, the preemption signal and Ctrl-C turned into a
+  stop the training loop polls, and the hand-over to submitit's requeue.
 * :mod:`~torchrl_atq.recipes.run.sweep_signals`: stopping a joblib sweep: the launcher passes the
   stop on to its workers and waits for their checkpoints.
 * :mod:`~torchrl_atq.recipes.run.provenance`: the git commit of the code a run was made with.

@@ -49,7 +49,7 @@ from omegaconf import DictConfig, OmegaConf
 from ..config import ConfigError
 from ..data.transitions import DatasetError
 from ..factories import make_run_logger
-from .checkpoint import Checkpointer, CheckpointError, find_checkpoint, hand_over_to_requeue, read_manifest
+from .checkpoint import Checkpointer, CheckpointError, find_checkpoint, read_manifest
 from .finite import FiniteCheck, check_batch
 from .logging import close_logger, log_metrics, truncate_csv_logs
 from .provenance import code_commit
@@ -71,6 +71,7 @@ from .run_state import (
     prepare_process,
     resolve_run_dir,
 )
+from .signals import hand_over_to_requeue
 from .sweep_signals import joblib_sweep_dir, sweep_stop_requested
 
 __all__ = [

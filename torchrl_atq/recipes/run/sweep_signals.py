@@ -10,12 +10,12 @@ aborts the launcher's wait, and loky kills the workers. :class:`ForwardStopToWor
 callback the recipes' configs install, changes that:
 
 * in the launcher, SIGTERM, the preemption signal (SIGUSR2, or ``SUBMITIT_PREEMPT_SIGNAL``: see
-  :func:`~torchrl_atq.recipes.run.checkpoint.preempt_signal`) and the first Ctrl-C (SIGINT) write a stop
+  :func:`~torchrl_atq.recipes.run.signals.preempt_signal`) and the first Ctrl-C (SIGINT) write a stop
   file in the sweep dir (:data:`STOP_FILE`) and are passed on to the workers that are running a job
   (a Ctrl-C as SIGTERM: a terminal has already sent SIGINT to the workers too, and a second SIGINT to
   a run aborts it); a second Ctrl-C aborts the launcher at once, as before;
 * in a worker, a stop signal that arrives while no run is training is kept, not fatal: the next run
-  in that process stops at its first update boundary (:class:`~torchrl_atq.recipes.run.checkpoint.GracefulInterrupt`
+  in that process stops at its first update boundary (:class:`~torchrl_atq.recipes.run.signals.GracefulInterrupt`
   takes it over), and an idle worker is not killed (which loky would report as a broken pool);
 * a stopped run returns from its job instead of exiting
   (:func:`~torchrl_atq.recipes.run.run_context.exit_if_interrupted`), a job that starts after the stop
@@ -51,8 +51,8 @@ from pathlib import Path
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from .checkpoint import stop_signals
 from .run_state import EXIT_INTERRUPTED
+from .signals import stop_signals
 
 __all__ = [
     "STOP_FILE",
@@ -136,7 +136,7 @@ def _is_joblib(launcher_cfg) -> bool:
 
 class PendingStop:
     """A signal handler for a sweep worker while no run trains: it keeps the signal instead of dying.
-    :class:`~torchrl_atq.recipes.run.checkpoint.GracefulInterrupt` takes a kept stop over when the next
+    :class:`~torchrl_atq.recipes.run.signals.GracefulInterrupt` takes a kept stop over when the next
     run starts, so that run stops at its first update boundary.
 
     Examples:
