@@ -358,7 +358,7 @@ def test_evaluation_clips_actions_to_the_action_space():
     and a bounded action unchanged."""
     from tensordict.nn import TensorDictModule
 
-    from torchrl_atq.recipes.evaluation import GymnasiumEvalEnv
+    from torchrl_atq.recipes.training.evaluation import GymnasiumEvalEnv
 
     def constant(value):
         return TensorDictModule(lambda obs: torch.full((*obs.shape[:-1], 6), value), ["observation"], ["action"])
