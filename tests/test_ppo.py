@@ -17,7 +17,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl_atq.recipes.algorithms import ppo, rpo
 from torchrl_atq.recipes.algorithms.base import get_algorithm
 from torchrl_atq.recipes.config import Checker
-from torchrl_atq.recipes.envs import make_env
+from torchrl_atq.recipes.training.envs import make_env
 
 CONF = Path(__file__).resolve().parents[1] / "conf" / "online" / "algo"
 ALGOS = {"ppo": ppo, "rpo": rpo}
@@ -358,7 +358,7 @@ def test_evaluation_clips_actions_to_the_action_space():
     and a bounded action unchanged."""
     from tensordict.nn import TensorDictModule
 
-    from torchrl_atq.recipes.evaluation import GymnasiumEvalEnv
+    from torchrl_atq.recipes.training.evaluation import GymnasiumEvalEnv
 
     def constant(value):
         return TensorDictModule(lambda obs: torch.full((*obs.shape[:-1], 6), value), ["observation"], ["action"])
