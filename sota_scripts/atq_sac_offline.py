@@ -77,6 +77,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     # Gymnasium stepped directly, eval.num_envs copies side by side
     num_eval_envs = int(cfg.eval.get("num_envs", 1))
     eval_env = GymnasiumEvalEnv(cfg.env.name, seed=cfg.seed + 10_000, device=device, num_envs=num_eval_envs)
+    if cfg.eval.get("video"):
+        eval_env.render()  # eval.video where MuJoCo cannot render offscreen (no EGL): refused before training
     dataset = dataset_from_config(
         cfg.dataset, seed=cfg.seed, obs_dim=specs["obs_dim"], action_dim=specs["action_dim"], env_id=cfg.env.name
     )

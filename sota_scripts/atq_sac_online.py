@@ -129,6 +129,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     if run.resuming:
         set_rng_state(rng)
     eval_env = make_eval_env(cfg, state.frames, device)  # Gymnasium stepped directly: no TorchRL env
+    if cfg.eval.get("video"):
+        eval_env.render()  # eval.video where MuJoCo cannot render offscreen (no EGL): refused before training
     sampler = getattr(loss, "sampler", None)  # the SAC family's point sets; None for TD3, DDPG, PPO
     averages = MetricAverager()
     bar = ProgressBar(total_frames, initial=state.frames, disable=not cfg.progress_bar)

@@ -253,6 +253,27 @@ def test_eval_video_setting_writes_each_evaluation(online_run, tmp_path):
     assert not (online_run / "videos").exists()
 
 
+def test_a_video_this_machine_cannot_render_is_refused_before_training(tmp_path, monkeypatch, capsys):
+    """eval.video where MuJoCo cannot render offscreen (no EGL): the run stops before it trains, with the
+    rendering error as a refusal (exit status 2, no traceback), not at its first evaluation."""
+    from torchrl_atq.recipes.run.run_context import exit_on_fault
+    from torchrl_atq.recipes.training.evaluation import VideoError
+
+    def no_gl(self):
+        raise VideoError(f"Rendering {self.name} offscreen failed (MUJOCO_GL='egl'): no EGL display.")
+
+    evaluations = []
+    monkeypatch.setattr(GymnasiumEvalEnv, "render", no_gl)
+    monkeypatch.setattr(online, "evaluate", lambda *a, **k: evaluations.append(k) or evaluate(*a, **k))
+    run = tmp_path / "run"
+    with pytest.raises(SystemExit) as stopped, exit_on_fault():
+        online.train(_cfg("online", *ONLINE, "eval.video=true"), run)
+    assert stopped.value.code == 2 and evaluations == []  # refused before any training or evaluation
+    err = capsys.readouterr().err
+    assert "Refused: Rendering" in err and "offscreen failed" in err and "Traceback" not in err
+    assert not (run / "evaluations.jsonl").exists() and not (run / "checkpoints").exists()
+
+
 def test_eval_video_is_a_checked_resumable_setting(monkeypatch):
     for name, extra in (("online", ()), ("offline", ())):
         with pytest.raises(ConfigError, match=r"eval\.video must be true or false, got 'yes'"):

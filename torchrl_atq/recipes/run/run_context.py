@@ -49,6 +49,7 @@ from omegaconf import DictConfig, OmegaConf
 from ..config import ConfigError
 from ..data.transitions import DatasetError
 from ..factories import make_run_logger
+from ..training.evaluation import VideoError
 from .checkpoint import Checkpointer, CheckpointError, find_checkpoint, read_manifest
 from .finite import FiniteCheck, check_batch
 from .logging import close_logger, log_metrics, truncate_csv_logs
@@ -89,8 +90,9 @@ __all__ = [
 
 #: what refuses a run before it trains (a :class:`~torchrl_atq.recipes.run.relaunch.RunDirError` is a
 #: :class:`~torchrl_atq.recipes.run.checkpoint.CheckpointError`): :class:`exit_on_fault` prints the message
-#: without a traceback and exits with :data:`~torchrl_atq.recipes.run.run_state.EXIT_REFUSED`
-REFUSALS = (ConfigError, DatasetError, CheckpointError, ResourceError)
+#: without a traceback and exits with :data:`~torchrl_atq.recipes.run.run_state.EXIT_REFUSED`; a
+#: :class:`~torchrl_atq.recipes.training.evaluation.VideoError`: ``eval.video`` on a machine that cannot render
+REFUSALS = (ConfigError, DatasetError, CheckpointError, ResourceError, VideoError)
 #: set to ``1``, a refusal prints its Python traceback too (the variable Hydra reads for its own errors)
 TRACEBACK_ENV = "HYDRA_FULL_ERROR"
 #: the settings at or above which a preset is a GPU run (the paper's 1M frames and 3M updates, M = 10
