@@ -1,0 +1,4 @@
+- experiment=reference_ppo_rpo
+- algo=rpo
+- seed=0
+- checkpoint.interval_frames=50000
