@@ -47,7 +47,7 @@ from ..actor_term import SharedPointActorTerm
 from ..scheduler import BaseLevelScheduler
 from .algorithms import get_algorithm
 from .config import ADAPTIVE
-from .run.logging import make_logger
+from .run.logging import make_run_logger  # re-exported: a run's logger from its config
 from .training.baselines import SAC_N_ALGOS, algo_settings, make_baseline_loss, recipe_common
 from .training.envs import make_env
 from .training.evaluation import GymnasiumEvalEnv
@@ -430,18 +430,4 @@ def make_eval_env(cfg: DictConfig, frames_done: int = 0, device: torch.device | 
         max_episode_steps=cfg.collector.max_episode_steps,
         device=device,
         num_envs=int(cfg.eval.get("num_envs", 1)),
-    )
-
-
-def make_run_logger(cfg: DictConfig, run_dir, group: str | None = None):
-    """The TorchRL logger of ``cfg.logger`` writing under ``run_dir/logs`` (``None`` for backend none),
-    with the resolved config attached (wandb)."""
-    return make_logger(
-        cfg.logger.backend,
-        run_dir,
-        exp_name="logs",
-        project=cfg.logger.project,
-        wandb_mode=cfg.logger.wandb_mode,
-        config=OmegaConf.to_container(cfg, resolve=True),
-        group=group,
     )

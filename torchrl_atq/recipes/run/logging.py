@@ -33,6 +33,7 @@ __all__ = [
     "format_duration",
     "format_estimate",
     "make_logger",
+    "make_run_logger",
     "log_metrics",
     "close_logger",
     "truncate_csv_logs",
@@ -84,6 +85,22 @@ def make_logger(
             wandb_kwargs={"project": project, "mode": wandb_mode, "config": dict(config or {}), "group": group},
         )
     raise ValueError(f"Unknown logger backend {backend!r}; accepted: 'csv', 'tensorboard', 'wandb', 'none'.")
+
+
+def make_run_logger(cfg, run_dir, group: str | None = None):
+    """The TorchRL logger of a recipe config's ``logger`` node writing under ``run_dir/logs`` (``None``
+    for backend none), with the resolved config attached (wandb)."""
+    from omegaconf import OmegaConf
+
+    return make_logger(
+        cfg.logger.backend,
+        run_dir,
+        exp_name="logs",
+        project=cfg.logger.project,
+        wandb_mode=cfg.logger.wandb_mode,
+        config=OmegaConf.to_container(cfg, resolve=True),
+        group=group,
+    )
 
 
 def log_metrics(logger: Logger | None, metrics: Mapping[str, float | None], step: int) -> None:

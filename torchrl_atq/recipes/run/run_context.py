@@ -48,11 +48,10 @@ from omegaconf import DictConfig, OmegaConf
 
 from ..config import ConfigError
 from ..data.transitions import DatasetError
-from ..factories import make_run_logger
 from ..training.evaluation import VideoError
 from .checkpoint import Checkpointer, CheckpointError, find_checkpoint, read_manifest
 from .finite import FiniteCheck, check_batch
-from .logging import close_logger, log_metrics, truncate_csv_logs
+from .logging import close_logger, log_metrics, make_run_logger, truncate_csv_logs
 from .provenance import code_commit
 from .relaunch import (
     RESTARTED_DIR,
@@ -430,7 +429,7 @@ class RunContext:
             self._lock = None
 
     def open_logger(self, group: str | None = None):
-        """Open the run's logger (:func:`~torchrl_atq.recipes.factories.make_run_logger`); on a resume,
+        """Open the run's logger (:func:`~torchrl_atq.recipes.run.logging.make_run_logger`); on a resume,
         first drop the log rows and evaluations a killed run wrote after its checkpoint."""
         self.logger = make_run_logger(self.cfg, self.run_dir, group=group)
         if self.resuming:
