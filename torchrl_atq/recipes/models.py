@@ -5,35 +5,13 @@ It re-exports that module's public names and warns (``DeprecationWarning``) when
 them from :mod:`torchrl_atq.recipes.training.models`.
 """
 
+import importlib
 import warnings
 
-from torchrl_atq.recipes.training.models import (
-    ACTIVATIONS,
-    LOSS_NAMES,
-    actor_term_kwargs,
-    deterministic_actor_critic,
-    has_native_bf16,
-    make_atq_loss,
-    make_deterministic_models,
-    make_sac_models,
-    make_seeded_sampler,
-    resolve_actor_critic_dtype,
-    shared_point_settings,
-)
-
-__all__ = [
-    "ACTIVATIONS",
-    "LOSS_NAMES",
-    "actor_term_kwargs",
-    "has_native_bf16",
-    "deterministic_actor_critic",
-    "make_atq_loss",
-    "make_deterministic_models",
-    "make_sac_models",
-    "make_seeded_sampler",
-    "resolve_actor_critic_dtype",
-    "shared_point_settings",
-]
+_moved = importlib.import_module("torchrl_atq.recipes.training.models")
+#: the moved module's public names, the same objects
+__all__ = list(_moved.__all__)
+globals().update({name: getattr(_moved, name) for name in __all__})
 
 warnings.warn(
     "torchrl_atq.recipes.models moved to torchrl_atq.recipes.training.models: import from there "

@@ -5,39 +5,13 @@ It re-exports that module's public names and warns (``DeprecationWarning``) when
 them from :mod:`torchrl_atq.recipes.trained_models`.
 """
 
+import importlib
 import warnings
 
-from torchrl_atq.recipes.trained_models import (
-    CALL_SETTINGS,
-    EVAL_POLICIES,
-    MODEL_SETTINGS,
-    RecipeCheckpoint,
-    actor_policy,
-    eval_policy_loader,
-    load_actor,
-    load_loss,
-    load_policy,
-    read_recipe_checkpoint,
-    recipe_config,
-    register_eval_policy,
-    run_algorithm,
-)
-
-__all__ = [
-    "CALL_SETTINGS",
-    "EVAL_POLICIES",
-    "MODEL_SETTINGS",
-    "RecipeCheckpoint",
-    "actor_policy",
-    "eval_policy_loader",
-    "load_actor",
-    "load_loss",
-    "load_policy",
-    "read_recipe_checkpoint",
-    "recipe_config",
-    "register_eval_policy",
-    "run_algorithm",
-]
+_moved = importlib.import_module("torchrl_atq.recipes.trained_models")
+#: the moved module's public names, the same objects
+__all__ = list(_moved.__all__)
+globals().update({name: getattr(_moved, name) for name in __all__})
 
 warnings.warn(
     "torchrl_atq.recipes.restore moved to torchrl_atq.recipes.trained_models: import from there "

@@ -5,16 +5,13 @@ It re-exports that module's public names and warns (``DeprecationWarning``) when
 them from :mod:`torchrl_atq.recipes.training.update`.
 """
 
+import importlib
 import warnings
 
-from torchrl_atq.recipes.training.update import ADAM_IMPLEMENTATIONS, COMPILE_SCOPES, CudaGraphUpdate, SACUpdate
-
-__all__ = [
-    "ADAM_IMPLEMENTATIONS",
-    "COMPILE_SCOPES",
-    "CudaGraphUpdate",
-    "SACUpdate",
-]
+_moved = importlib.import_module("torchrl_atq.recipes.training.update")
+#: the moved module's public names, the same objects
+__all__ = list(_moved.__all__)
+globals().update({name: getattr(_moved, name) for name in __all__})
 
 warnings.warn(
     "torchrl_atq.recipes.update moved to torchrl_atq.recipes.training.update: import from there "
