@@ -19,7 +19,6 @@ online recipe. Writes ``<run dir>/logs`` (TorchRL logger), ``evaluations.jsonl``
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import hydra
@@ -37,8 +36,8 @@ from torchrl_atq.recipes.offline import (
     reference_scores_from_config,
 )
 from torchrl_atq.recipes.run.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar, RunEstimate
+from torchrl_atq.recipes.run.loop import Interval, RunLoop
 from torchrl_atq.recipes.run.run_context import RunContext, exit_if_interrupted, exit_on_fault, skip_if_sweep_stopped
-from torchrl_atq.recipes.run.signals import GracefulInterrupt
 from torchrl_atq.recipes.training.baselines import algo_label, algo_settings
 from torchrl_atq.recipes.training.envs import env_specs, make_env
 from torchrl_atq.recipes.training.evaluation import GymnasiumEvalEnv, eval_video_path, evaluate
@@ -123,10 +122,22 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     sampler = getattr(loss, "sampler", None)  # the SAC-N family's point sets; None for CQL / IQL / BC
     averages = MetricAverager()
     bar = ProgressBar(total=total, initial=state.updates, disable=not cfg.progress_bar, unit="update")
-    t_interval, updates_interval = time.perf_counter(), 0
+    interval = Interval()
     state.start_clock()
     # the time left, once the first 1000 updates are timed: updates left x measured cost of an update
     eta = RunEstimate(total, "updates", work="updates", eval_interval=cfg.eval.interval_updates, updates=state.updates)
+    # the schedule (log, stop, evaluate, checkpoint), the owed evaluation of a resumed run, the final one
+    loop = RunLoop(
+        run,
+        total=total,
+        log_interval=cfg.logger.log_interval_updates,
+        eval_interval=cfg.eval.interval_updates,
+        checkpoint_interval=cfg.checkpoint.interval_updates,
+        eta=eta,
+        bar=bar,
+        close=(bar.close, eval_env.close),
+    )
+    stop = loop.stop
 
     def run_eval(num_episodes: int) -> dict:
         # seeded by the update count: the same rollouts whether or not the run was resumed
@@ -157,52 +168,45 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         )
         return row
 
-    # ------------------------------------------------------------------ training loop
-    interrupted = None
-    # a full disk or a diverged update: the pieces closed, the records back to the last checkpoint, then exit
-    with run.stop_on_faults(bar.close, eval_env.close), GracefulInterrupt() as stop:
-        while state.updates < total:
+    def periodic_eval() -> None:
+        row = run_eval(cfg.eval.episodes)
+        score = f"return {row['return']:.1f} score {row['normalized_score']:.1f} b {row['base_level']}"
+        bar.write(f"update {state.updates}: {score}")
+
+    def steps():
+        # one step: one gradient update (a stop ends the run before the next one)
+        while state.updates < total and not stop.requested:
             out = update(batches.sample())
             run.finite(out)  # a non-finite loss term or gradient norm stops the run (on a GPU: read every K updates)
             averages.add_td(out, OFFLINE_LOGGED_KEYS, prefix="train/")
             state.updates += 1
-            updates_interval += 1
-            estimate = eta.mark(state.updates, state.updates, last_eval=state.last_eval)
-            if estimate is not None:
-                bar.write(estimate)
+            interval.updates += 1
+            yield
 
-            # --- logging, evaluation, checkpoints
-            if state.due(state.last_log, cfg.logger.log_interval_updates) or state.updates == total:
-                metrics = averages.pop_means()
-                metrics["train/updates_per_s"] = updates_interval / max(time.perf_counter() - t_interval, 1e-9)
-                metrics["train/cum_points"] = sampler.total_evaluated if sampler is not None else None  # not logged
-                metrics["train/updates"] = state.updates
-                metrics["time/elapsed_s"] = state.elapsed()
-                run.log(metrics)
-                state.last_log = state.updates
-                last = state.evaluations[-1] if state.evaluations else {}
-                postfix = {"score": last.get("normalized_score"), "b": metrics.get("train/base_level")}
-                postfix.update({"points": metrics.get("train/num_points"), "upd/s": metrics["train/updates_per_s"]})
-                bar.update(updates_interval, postfix)
-                t_interval, updates_interval = time.perf_counter(), 0
-            if state.updates < total and state.due(state.last_eval, cfg.eval.interval_updates):
-                row = run_eval(cfg.eval.episodes)
-                bar.write(
-                    f"update {state.updates}: return {row['return']:.1f} score {row['normalized_score']:.1f} "
-                    f"b {row['base_level']}"
-                )
-            if state.updates < total and state.due(state.last_ckpt, cfg.checkpoint.interval_updates):
-                with eta.excluded():
-                    run.save_checkpoint()
-            if stop.requested:
-                interrupted = stop.signal_name
-                break
+    def log() -> None:
+        updates_since = interval.updates
+        metrics = averages.pop_means()
+        metrics["train/updates_per_s"] = interval.rates()["train/updates_per_s"]
+        metrics["train/cum_points"] = sampler.total_evaluated if sampler is not None else None  # not logged
+        metrics["train/updates"] = state.updates
+        metrics["time/elapsed_s"] = state.elapsed()
+        run.log(metrics)
+        last = state.evaluations[-1] if state.evaluations else {}
+        postfix = {"score": last.get("normalized_score"), "b": metrics.get("train/base_level")}
+        postfix.update({"points": metrics.get("train/num_points"), "upd/s": metrics["train/updates_per_s"]})
+        bar.update(updates_since, postfix)
 
-        # ------------------------------------------------------------------ wrap up
-        final = run_eval(cfg.eval.final_episodes) if interrupted is None else None
-        path = run.save_checkpoint()
-    bar.close()
-    eval_env.close()
+    finals = []  # the final evaluation's row (none for a stopped run)
+
+    def final_eval() -> None:
+        finals.append(run_eval(cfg.eval.final_episodes))
+
+    # ------------------------------------------------------------------ training loop
+    # a full disk or a diverged update: the pieces closed, the records back to the last checkpoint, then exit
+    loop.run(steps(), log=log, evaluate=periodic_eval, final_evaluate=final_eval)
+
+    # ------------------------------------------------------------------ wrap up
+    final = finals[0] if finals else None
     summary = {
         "dataset": dataset.name,
         "dataset_name": cfg.dataset.name,
@@ -224,8 +228,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         "ref_max_score": ref_max,
         "ref_origin": ref_origin,
     }
-    summary = run.finish(summary, interrupted=interrupted, checkpoint=path)
-    if interrupted is None:
+    summary = loop.finish(summary)
+    if loop.interrupted is None:
         print(json.dumps(summary), flush=True)
     return summary
 

@@ -21,7 +21,6 @@ the transitions collected after a resume are not an uninterrupted run's (docs/on
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import hydra
@@ -50,6 +49,7 @@ from torchrl_atq.recipes.factories import (
 )
 from torchrl_atq.recipes.run.checkpoint import get_rng_state, set_rng_state
 from torchrl_atq.recipes.run.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar, RunEstimate
+from torchrl_atq.recipes.run.loop import Interval, RunLoop
 from torchrl_atq.recipes.run.resources import check_buffer_fits, transition_bytes
 from torchrl_atq.recipes.run.run_context import (
     RunContext,
@@ -58,7 +58,6 @@ from torchrl_atq.recipes.run.run_context import (
     shown_path,
     skip_if_sweep_stopped,
 )
-from torchrl_atq.recipes.run.signals import GracefulInterrupt
 from torchrl_atq.recipes.training.envs import env_specs, make_env
 from torchrl_atq.recipes.training.evaluation import eval_video_path, evaluate
 
@@ -145,6 +144,18 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         eval_interval=cfg.eval.interval_frames,
         updates=state.updates,
     )
+    # the schedule (log, stop, evaluate, checkpoint), the owed work of a resumed run, the final evaluation
+    loop = RunLoop(
+        run,
+        total=total_frames,
+        log_interval=cfg.logger.log_interval_frames,
+        eval_interval=cfg.eval.interval_frames,
+        checkpoint_interval=cfg.checkpoint.interval_frames,
+        eta=eta,
+        bar=bar,
+        close=(bar.close, collector and collector.shutdown, eval_env.close),
+    )
+    stop = loop.stop
 
     def run_eval():
         with eta.excluded("evaluation"):
@@ -181,25 +192,19 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         state.updates += n_updates
         interval.updates += n_updates
 
-    def finish_stopped_batch() -> None:
-        # a run resumed from a stop: the updates its last batch still owed, then the evaluation that
-        # batch was due (a stop comes before it), as an uninterrupted run does them before collecting on
+    def owed_updates() -> None:
+        # a run resumed from a stop: the updates its last batch still owed (then the loop does the
+        # evaluation that batch was due), as an uninterrupted run does them before collecting on
         owed = int(state.update_credit)
         state.update_credit -= owed
         run_updates(owed)
         if owed and collector is not None:
             collector.update_policy_weights_()
-        if not stop.requested and state.due(state.last_eval, cfg.eval.interval_frames):
-            run_eval()
 
-    # ------------------------------------------------------------------ training loop
-    interrupted = None
-    # a full disk or a diverged update: the pieces closed, the records back to the last checkpoint, then exit
-    with run.stop_on_faults(bar.close, eval_env.close, collector and collector.shutdown), GracefulInterrupt() as stop:
-        if 0 < state.frames < total_frames:  # the last batch's owed work: the wrap-up below
-            finish_stopped_batch()
-            interrupted = stop.signal_name if stop.requested else None
-        for batch in collector if collector is not None and interrupted is None else ():
+    def steps():
+        # one step: a collected batch stored, its finished episodes fed to the scheduler, its updates
+        nonlocal latest_return
+        for batch in collector if collector is not None else ():
             # --- store the batch, feed the base-level scheduler with its finished episodes (eq. 11)
             n_frames = batch.numel()
             state.frames += n_frames
@@ -233,54 +238,37 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                 state.update_credit -= n_updates
                 run_updates(n_updates)
                 collector.update_policy_weights_()
-            estimate = eta.mark(state.frames, state.updates, last_eval=state.last_eval)
-            if estimate is not None:
-                bar.write(estimate)
-
-            # --- logging, evaluation, checkpoints
-            last_batch = state.frames >= total_frames or stop.requested
-            if state.due(state.last_log, cfg.logger.log_interval_frames) or last_batch:
-                metrics = {**averages.pop_means(), **interval.rates(), "train/updates": state.updates}
-                metrics["train/episodes"] = state.episodes
-                if sampler is not None:
-                    metrics["train/cum_points"] = sampler.total_evaluated
-                metrics["time/elapsed_s"] = state.elapsed()
-                if sampler is not None and est.kind != "sac":
-                    metrics["train/base_level"] = sampler.effective_base_level  # 0 for stochastic_qmc
-                run.log(metrics)
-                state.last_log = state.frames
-                if not cfg.progress_bar:
-                    print(
-                        f"frames={state.frames} return={latest_return} b={metrics.get('train/base_level')} "
-                        f"points/update={metrics.get('train/num_points')} "
-                        f"updates/s={metrics['train/updates_per_s']:.1f}",
-                        flush=True,
-                    )
             shown_b = None if sampler is None or est.kind == "sac" else sampler.effective_base_level
             points = None if sampler is None else sampler.last_num_evaluated
             bar.update(n_frames, {"return": latest_return, "b": shown_b, "points": points})
-            if stop.requested:
-                interrupted = stop.signal_name
-                break
-            if state.due(state.last_eval, cfg.eval.interval_frames):
-                run_eval()
-            if state.frames < total_frames and state.due(state.last_ckpt, cfg.checkpoint.interval_frames):
-                with eta.excluded():
-                    run.save_checkpoint()
+            yield
 
-        # ------------------------------------------------------------------ wrap up
-        owed = int(state.update_credit)  # > 0 only in a run stopped during its last batch, now resumed
-        if interrupted is None and owed > 0:
-            state.update_credit -= owed
-            run_updates(owed)
-            interrupted = stop.signal_name if stop.requested else None
-        if interrupted is None and state.last_eval != state.frames:
+    def log() -> None:
+        metrics = {**averages.pop_means(), **interval.rates(), "train/updates": state.updates}
+        metrics["train/episodes"] = state.episodes
+        if sampler is not None:
+            metrics["train/cum_points"] = sampler.total_evaluated
+        metrics["time/elapsed_s"] = state.elapsed()
+        if sampler is not None and est.kind != "sac":
+            metrics["train/base_level"] = sampler.effective_base_level  # 0 for stochastic_qmc
+        run.log(metrics)
+        if not cfg.progress_bar:
+            print(
+                f"frames={state.frames} return={latest_return} b={metrics.get('train/base_level')} "
+                f"points/update={metrics.get('train/num_points')} "
+                f"updates/s={metrics['train/updates_per_s']:.1f}",
+                flush=True,
+            )
+
+    def final_eval() -> None:
+        if state.last_eval != state.frames:  # the last batch's evaluation, unless it was recorded there
             run_eval()
-        path = run.save_checkpoint()
-    bar.close()
-    if collector is not None:
-        collector.shutdown()
-    eval_env.close()
+
+    # ------------------------------------------------------------------ training loop
+    # a full disk or a diverged update: the pieces closed, the records back to the last checkpoint, then exit
+    loop.run(steps(), log=log, evaluate=run_eval, final_evaluate=final_eval, owed=owed_updates)
+
+    # ------------------------------------------------------------------ wrap up
     summary = {"env": cfg.env.name, "estimator": est.kind, "seed": cfg.seed}
     summary["replay_buffer_len"] = None if replay_buffer is None else len(replay_buffer)
     summary["mean_points_per_update"] = None if sampler is None else sampler.total_evaluated / max(sampler.num_draws, 1)
@@ -291,21 +279,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         f"Done: {state.frames} frames, {state.updates} updates, best eval {state.best_eval}, "
         f"solved at {state.solved_at} frames. Run dir: {shown_path(run.run_dir)}"
     )
-    return run.finish(summary, interrupted=interrupted, checkpoint=path, done=done)
-
-
-class Interval:
-    """Frames and updates since the last log row, and their rates per second."""
-
-    def __init__(self) -> None:
-        self.t0, self.frames, self.updates = time.perf_counter(), 0, 0
-
-    def rates(self) -> dict:
-        """``train/frames_per_s`` and ``train/updates_per_s`` since the last call (or creation); restarts."""
-        dt = max(time.perf_counter() - self.t0, 1e-9)
-        out = {"train/frames_per_s": self.frames / dt, "train/updates_per_s": self.updates / dt}
-        self.t0, self.frames, self.updates = time.perf_counter(), 0, 0
-        return out
+    return loop.finish(summary, done=done)
 
 
 if __name__ == "__main__":
