@@ -4,6 +4,8 @@
   resume, logger, evaluations, summary, the closing message).
 * :mod:`~torchrl_atq.recipes.run.run_state`: a run's counters, clock and evaluations (checkpointed),
   seeding, the run directory and the exit status, shared by the online and offline scripts.
+* :mod:`~torchrl_atq.recipes.run.loop`: the schedule of a run both recipes share (log, stop, evaluation,
+  checkpoint after each step; a resumed run's owed work; the final evaluation and the summary).
 * :mod:`~torchrl_atq.recipes.run.relaunch`: what launching a recipe again in a run directory that
   already holds a run does (continue, finished, refused), and the run dir's lock.
 * :mod:`~torchrl_atq.recipes.run.checkpoint`: atomic checkpoints of anything with a state, their
