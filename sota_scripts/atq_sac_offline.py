@@ -29,7 +29,15 @@ from omegaconf import DictConfig
 from torchrl_atq.recipes.algorithms import ALGORITHMS
 from torchrl_atq.recipes.data.replay import make_replay_buffer
 from torchrl_atq.recipes.data.scores import normalized_score
-from torchrl_atq.recipes.factories import make_loss_module, make_models, make_scheduler, make_update
+from torchrl_atq.recipes.factories import (
+    algo_label,
+    algo_settings,
+    eval_video_path,
+    make_loss_module,
+    make_models,
+    make_scheduler,
+    make_update,
+)
 from torchrl_atq.recipes.offline import (
     check_offline_config,
     dataset_from_config,
@@ -39,9 +47,8 @@ from torchrl_atq.recipes.offline import (
 from torchrl_atq.recipes.run.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar, RunEstimate
 from torchrl_atq.recipes.run.run_context import RunContext, exit_if_interrupted, exit_on_fault, skip_if_sweep_stopped
 from torchrl_atq.recipes.run.signals import GracefulInterrupt
-from torchrl_atq.recipes.training.baselines import algo_label, algo_settings
 from torchrl_atq.recipes.training.envs import env_specs, make_env
-from torchrl_atq.recipes.training.evaluation import GymnasiumEvalEnv, eval_video_path, evaluate
+from torchrl_atq.recipes.training.evaluation import GymnasiumEvalEnv, evaluate
 
 #: the loss outputs averaged into the training log (those a loss does not have are skipped), and each
 #: algorithm's own (recipes/algorithms/: CQL's penalty, IQL's value loss, EDAC's diversity, ...)

@@ -35,6 +35,7 @@ from torchrl_atq.recipes.config import (
     resume_metadata,
 )
 from torchrl_atq.recipes.factories import (
+    eval_video_path,
     make_collector,
     make_eval_env,
     make_exploration_policy,
@@ -60,7 +61,7 @@ from torchrl_atq.recipes.run.run_context import (
 )
 from torchrl_atq.recipes.run.signals import GracefulInterrupt
 from torchrl_atq.recipes.training.envs import env_specs, make_env
-from torchrl_atq.recipes.training.evaluation import eval_video_path, evaluate
+from torchrl_atq.recipes.training.evaluation import evaluate
 
 
 @hydra.main(version_base="1.3", config_path="../conf/online", config_name="online")

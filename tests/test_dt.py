@@ -317,7 +317,7 @@ def test_target_return_default_is_a_multiple_of_the_best_episode():
 
 def test_dt_keeps_its_own_sizes_under_the_offline_study_preset():
     """The CPU study preset sets the recipe's batch (256) and networks (2 x 64); DT stays at TorchRL's."""
-    from torchrl_atq.recipes.training.baselines import algo_settings
+    from torchrl_atq.recipes.factories import algo_settings
 
     with initialize_config_dir(config_dir=str(OFFLINE_CONF), version_base="1.3"):
         cfg = compose("offline", overrides=["experiment=cpu_offline_study_medium_replay", "algo=dt"])

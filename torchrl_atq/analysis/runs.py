@@ -31,11 +31,10 @@ import json
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
-from torchrl_atq.recipes.algorithms import get_algorithm
+from torchrl_atq.recipes.algorithms import BASELINE_ALGOS, get_algorithm
 from torchrl_atq.recipes.config import RESUMABLE_CHANGES, flatten_config, key_in
 from torchrl_atq.recipes.run.logging import read_scalars
 from torchrl_atq.recipes.run.run_state import find_run_dirs
-from torchrl_atq.recipes.training.baselines import BASELINE_ALGOS
 
 __all__ = [
     "BOOKKEEPING_KEYS",

@@ -27,14 +27,16 @@ One job per module, in three folders by concern and four modules at the top:
 * :mod:`~torchrl_atq.recipes.training` (what a run trains and evaluates):
   :mod:`~torchrl_atq.recipes.training.models` (SAC actor / critic factories and the ATQ loss
   factory), :mod:`~torchrl_atq.recipes.training.update` (the one gradient update step and its
-  CUDA-graph wrapper), :mod:`~torchrl_atq.recipes.training.baselines` (the offline baselines through
-  TorchRL's CQLLoss, IQLLoss and BCLoss, ``algo=cql|iql|bc``),
-  :mod:`~torchrl_atq.recipes.training.envs` (Gymnasium MuJoCo envs with the recipe's transforms) and
-  :mod:`~torchrl_atq.recipes.training.evaluation` (deterministic evaluation rollouts).
+  CUDA-graph wrapper), :mod:`~torchrl_atq.recipes.training.envs` (Gymnasium MuJoCo envs with the
+  recipe's transforms) and :mod:`~torchrl_atq.recipes.training.evaluation` (deterministic evaluation
+  rollouts).
 * :mod:`~torchrl_atq.recipes.algorithms`: the recipes' algorithms, one module each (``algo=<name>``).
 * :mod:`~torchrl_atq.recipes.config`: validation of the Hydra configs, before anything is built.
 * :mod:`~torchrl_atq.recipes.factories`: the pieces of a run built from its config (models, loss,
-  scheduler, update step, replay buffer, collector, logger), as TorchRL's sota ``utils.py`` do.
+  scheduler, update step, replay buffer, collector, logger, the algorithm's settings and its label),
+  as TorchRL's sota ``utils.py`` do. It is the one layer, with the config checks and the run's
+  lifecycle (:mod:`~torchrl_atq.recipes.run`), that reads the Hydra config: ``training``,
+  ``algorithms`` and ``data`` take plain settings.
 * :mod:`~torchrl_atq.recipes.offline`: the offline config (checks, the dataset it names).
 * :mod:`~torchrl_atq.recipes.trained_models`: the loss, the actor or the evaluation policy of a
   recipe checkpoint, rebuilt from its recorded settings (behaviour policies, trained critics for the

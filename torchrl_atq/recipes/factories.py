@@ -45,17 +45,23 @@ from torchrl.envs import EnvCreator
 
 from ..actor_term import SharedPointActorTerm
 from ..scheduler import BaseLevelScheduler
-from .algorithms import get_algorithm
+from .algorithms import SAC_N_ALGOS, get_algorithm
 from .config import ADAPTIVE
 from .run.logging import make_run_logger  # re-exported: a run's logger from its config
-from .training.baselines import SAC_N_ALGOS, algo_settings, make_baseline_loss, recipe_common
 from .training.envs import make_env
-from .training.evaluation import GymnasiumEvalEnv
-from .training.models import make_atq_loss, make_sac_models, shared_point_settings
+from .training.evaluation import GymnasiumEvalEnv, video_path
+from .training.models import make_atq_loss, make_sac_models
 from .training.update import CudaGraphUpdate, SACUpdate
 
 __all__ = [
+    "algo_common",
+    "algo_label",
+    "algo_settings",
     "collector_devices",
+    "eval_video_path",
+    "make_baseline_loss",
+    "recipe_common",
+    "shared_point_settings",
     "make_exploration_policy",
     "make_learner",
     "online_algorithm",
@@ -81,6 +87,108 @@ def recipe_of(cfg) -> str:
     if recipe is not None:
         return str(recipe)
     return "offline" if cfg.get("dataset") is not None else "online"
+
+
+def algo_settings(cfg) -> dict:
+    """The ``algo`` node as a plain dict (its ``name`` included): the settings an algorithm module's
+    factories take."""
+    return OmegaConf.to_container(cfg.algo, resolve=True)
+
+
+def algo_label(cfg) -> str:
+    """The algorithm an offline run trains, as the study tables name it: ``cql``, ``iql``, ``bc``, ``edac``,
+    ``awac`` (``cql-atq``, ``edac-atq``: with the ATQ actor term); in the SAC-N family ``sac_n`` for
+    SAC's one-sample actor term, else the estimator kind (``atq``, ``qmc``, ...)."""
+    return get_algorithm(str(cfg.algo.name)).label(str(cfg.estimator.kind))
+
+
+def shared_point_settings(cfg) -> dict:
+    """The :func:`~torchrl_atq.recipes.training.models.actor_term_kwargs` of a recipe config:
+    ``cfg.estimator`` (an adaptive base level starts at ``M - 1``: ``base_level=None``), ``cfg.loss``'s
+    critic-call settings and ``cfg.seed``.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"seed": 3, "estimator": {"kind": "atq", "max_level": 4,
+        ...     "base_level": "adaptive", "scramble": "owen", "level_decay": 1.0},
+        ...     "loss": {"actor_critic_call": "auto", "actor_critic_dtype": None, "actor_chunk_rows": "auto"}})
+        >>> shared_point_settings(cfg)["base_level"], shared_point_settings(cfg)["seed"]
+        (None, 3)
+    """
+    est, loss = cfg.estimator, cfg.loss
+    return {
+        "estimator": est.kind,
+        "max_level": int(est.max_level),
+        "base_level": None if est.base_level == ADAPTIVE else int(est.base_level),
+        "scramble": est.scramble,
+        "level_decay": est.level_decay,
+        "seed": cfg.seed,
+        "actor_critic_call": loss.actor_critic_call,
+        "actor_critic_dtype": loss.actor_critic_dtype,
+        "actor_chunk_rows": loss.actor_chunk_rows,
+    }
+
+
+def recipe_common(cfg, *, obs_dim: int | None, device: torch.device | str = "cpu") -> dict:
+    """The plain values both recipes' algorithm factories take, read from the config once: ``gamma``,
+    ``num_qvalue_nets``, ``deactivate_vmap``, ``obs_dim``, ``network`` (a dict) and ``device``."""
+    network = OmegaConf.to_container(cfg.network, resolve=True) if cfg.get("network") is not None else {}
+    return {
+        "gamma": float(cfg.optim.gamma),
+        "num_qvalue_nets": int(network.get("num_qvalue_nets", 2)),
+        "deactivate_vmap": bool((cfg.get("loss") or {}).get("deactivate_vmap", False)),
+        "obs_dim": obs_dim,
+        "network": network,
+        "device": device,
+    }
+
+
+def algo_common(cfg, *, obs_dim: int | None, device: torch.device | str = "cpu") -> dict:
+    """The offline algorithms' :func:`recipe_common` plus ``alpha_init`` and ``shared_point`` (the
+    actor-term settings: :func:`shared_point_settings`) where the algorithm accepts an estimator, else ``None``."""
+    algorithm = get_algorithm(str(cfg.algo.name))
+    return {
+        **recipe_common(cfg, obs_dim=obs_dim, device=device),
+        "alpha_init": float(cfg.optim.get("alpha_init", 1.0)),
+        "shared_point": shared_point_settings(cfg) if algorithm.accepts_estimator else None,
+    }
+
+
+def make_baseline_loss(cfg, actor, qvalue, *, obs_dim: int | None = None, device: torch.device | str = "cpu"):
+    """The offline loss of ``cfg.algo.name``, from its module of :mod:`~torchrl_atq.recipes.algorithms`, with
+    the settings of ``cfg.algo`` (``conf/offline/algo/<name>.yaml``: :func:`algo_settings`) and the recipe's
+    shared values (:func:`algo_common`).
+
+    Examples:
+        >>> import torch
+        >>> from omegaconf import OmegaConf
+        >>> from torchrl.data import Bounded
+        >>> spec = Bounded(-torch.ones(2), torch.ones(2), (2,))
+        >>> actor, qvalue = make_sac_models(3, spec, num_cells=16)
+        >>> cfg = OmegaConf.create({"algo": {"name": "iql", "temperature": 3.0, "expectile": 0.7,
+        ...     "num_qvalue_nets": 2}, "network": {"num_cells": 16, "depth": 2, "activation": "relu"},
+        ...     "optim": {"gamma": 0.99}, "loss": {"deactivate_vmap": False}, "estimator": {"kind": "sac"}})
+        >>> loss = make_baseline_loss(cfg, actor, qvalue, obs_dim=3)
+        >>> type(loss).__name__, algo_label(cfg)
+        ('IQLLoss', 'iql')
+    """
+    algorithm = get_algorithm(str(cfg.algo.name))
+    return algorithm.make_loss(algo_settings(cfg), actor, qvalue, algo_common(cfg, obs_dim=obs_dim, device=device))
+
+
+def eval_video_path(cfg, run_dir: str | os.PathLike, step: int) -> Path | None:
+    """Where a recipe's evaluation at ``step`` (frames online, updates offline) writes its video
+    (:func:`~torchrl_atq.recipes.training.evaluation.video_path`) with ``eval.video: true``; ``None`` without it.
+
+    Examples:
+        >>> eval_video_path(OmegaConf.create({"eval": {"video": True}}), "runs/a", 2000).as_posix()
+        'runs/a/videos/eval_2000.mp4'
+        >>> eval_video_path(OmegaConf.create({"eval": {"episodes": 5}}), "runs/a", 2000) is None
+        True
+    """
+    if not bool((cfg.get("eval") or {}).get("video", False)):
+        return None
+    return video_path(run_dir, step)
 
 
 def online_algorithm(cfg):
@@ -145,7 +253,7 @@ def make_loss_module(cfg: DictConfig, actor, qvalue, device: torch.device | str 
     with ``cfg.network.num_qvalue_nets`` critics, ``cfg.optim``'s alpha_init and gamma, ``cfg.loss``'s
     critic-call settings and a sampler stream seeded by ``cfg.seed``; an adaptive base level starts at
     ``M - 1`` (eq. 11 before any return is known). Another algorithm: its loss from its module of
-    :mod:`~torchrl_atq.recipes.algorithms` (offline: :func:`~torchrl_atq.recipes.training.baselines.make_baseline_loss`,
+    :mod:`~torchrl_atq.recipes.algorithms` (offline: :func:`make_baseline_loss`,
     IQL needing ``specs`` for its value network; online: the module's ``make_loss`` with
     :func:`online_common`)."""
     if recipe_of(cfg) == "offline" and cfg.get("algo") is not None:  # the algorithm's own factory

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import hashlib
 
-from torchrl_atq.recipes.algorithms import get_algorithm
+from torchrl_atq.recipes.algorithms import OFFLINE_ALGOS, get_algorithm
 from torchrl_atq.recipes.config import (
     ADAPTIVE,
     Checker,
@@ -33,7 +33,6 @@ from torchrl_atq.recipes.data.readers import SOURCES, load_dataset
 from torchrl_atq.recipes.data.replay import select_fraction
 from torchrl_atq.recipes.data.scores import reference_scores
 from torchrl_atq.recipes.data.transitions import OfflineDataset
-from torchrl_atq.recipes.training.baselines import OFFLINE_ALGOS
 
 __all__ = [
     "SOURCES",

@@ -17,6 +17,8 @@ Examples:
     ('cql-atq', 'sac_n')
     >>> list(ONLINE_ALGORITHMS)
     ['sac', 'td3', 'ddpg', 'ppo', 'rpo']
+    >>> BASELINE_ALGOS[:3], update_loss_keys("cql")
+    (('cql', 'iql', 'bc'), ('loss_actor', 'loss_qvalue', 'loss_cql', 'loss_alpha', 'loss_alpha_prime'))
 """
 
 from torchrl_atq.recipes.algorithms.base import (
@@ -48,4 +50,27 @@ from torchrl_atq.recipes.algorithms import rpo  # noqa: F401,E402
 
 # isort: on
 
-__all__ = ["ALGORITHMS", "ONLINE_ALGORITHMS", "Algorithm", "OfflineAlgorithm", "get_algorithm", "register"]
+__all__ = [
+    "ALGORITHMS",
+    "BASELINE_ALGOS",
+    "OFFLINE_ALGOS",
+    "ONLINE_ALGORITHMS",
+    "SAC_N_ALGOS",
+    "Algorithm",
+    "OfflineAlgorithm",
+    "get_algorithm",
+    "register",
+    "update_loss_keys",
+]
+
+#: the SAC-N family: ATQSACLoss with the estimator group's actor term
+SAC_N_ALGOS = ("atq", "sac_n")
+#: every algorithm of the offline recipe (the registry's, in its order)
+OFFLINE_ALGOS = tuple(ALGORITHMS)
+#: the algorithms beside the SAC-N backbone (the study names them by algorithm, not by estimator)
+BASELINE_ALGOS = tuple(name for name in OFFLINE_ALGOS if name not in SAC_N_ALGOS)
+
+
+def update_loss_keys(name: str) -> tuple[str, ...] | None:
+    """The outputs the update step sums for the offline algorithm ``name`` (None: every ``loss_*``)."""
+    return get_algorithm(name).update_loss_keys

@@ -15,7 +15,7 @@ so the episodes and their returns are the same with or without a video). MuJoCo 
 display through EGL: ``MUJOCO_GL=egl`` is set when it is unset and there is no display. The encoder is
 the ``video`` extra (``pip install -e ".[video]"``: imageio and imageio-ffmpeg); EGL is a system
 library (Debian/Ubuntu: ``libegl1``, Mesa's EGL on a headless machine). The recipes' ``eval.video``
-setting writes one at each evaluation (:func:`eval_video_path`).
+setting writes one at each evaluation (:func:`video_path`, :func:`~torchrl_atq.recipes.factories.eval_video_path`).
 
 Examples:
     >>> import torch
@@ -52,9 +52,9 @@ __all__ = [
     "GymnasiumEvalEnv",
     "VideoError",
     "check_video_support",
-    "eval_video_path",
     "evaluate",
     "offscreen_gl_default",
+    "video_path",
     "write_video",
 ]
 
@@ -351,19 +351,15 @@ def write_video(path: str | os.PathLike, frames, fps: int) -> Path:
     return path
 
 
-def eval_video_path(cfg, run_dir: str | os.PathLike, step: int) -> Path | None:
-    """Where a recipe's evaluation at ``step`` (frames online, updates offline) writes its video,
-    ``<run dir>/videos/eval_<step>.mp4``, with ``eval.video: true``; ``None`` without it.
+def video_path(run_dir: str | os.PathLike, step: int) -> Path:
+    """Where a recipe's evaluation at ``step`` (frames online, updates offline) writes its video:
+    ``<run dir>/videos/eval_<step>.mp4`` (written with the ``eval.video`` setting:
+    :func:`~torchrl_atq.recipes.factories.eval_video_path`).
 
     Examples:
-        >>> from omegaconf import OmegaConf
-        >>> eval_video_path(OmegaConf.create({"eval": {"video": True}}), "runs/a", 2000).as_posix()
+        >>> video_path("runs/a", 2000).as_posix()
         'runs/a/videos/eval_2000.mp4'
-        >>> eval_video_path(OmegaConf.create({"eval": {"episodes": 5}}), "runs/a", 2000) is None
-        True
     """
-    if not bool((cfg.get("eval") or {}).get("video", False)):
-        return None
     return Path(run_dir) / "videos" / f"eval_{int(step)}.mp4"
 
 

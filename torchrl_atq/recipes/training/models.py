@@ -37,7 +37,6 @@ __all__ = [
     "make_sac_models",
     "make_seeded_sampler",
     "resolve_actor_critic_dtype",
-    "shared_point_settings",
 ]
 
 #: the online recipe's ``loss=`` choices (conf/online/loss/*.yaml)
@@ -291,34 +290,6 @@ def actor_term_kwargs(
         "actor_critic_call": actor_critic_call,
         "actor_critic_dtype": resolve_actor_critic_dtype(actor_critic_dtype, device),
         "actor_chunk_rows": actor_chunk_rows,
-    }
-
-
-def shared_point_settings(cfg) -> dict:
-    """The :func:`actor_term_kwargs` of a recipe config: ``cfg.estimator`` (an adaptive base level starts
-    at ``M - 1``: ``base_level=None``), ``cfg.loss``'s critic-call settings and ``cfg.seed``.
-
-    Examples:
-        >>> from omegaconf import OmegaConf
-        >>> cfg = OmegaConf.create({"seed": 3, "estimator": {"kind": "atq", "max_level": 4,
-        ...     "base_level": "adaptive", "scramble": "owen", "level_decay": 1.0},
-        ...     "loss": {"actor_critic_call": "auto", "actor_critic_dtype": None, "actor_chunk_rows": "auto"}})
-        >>> shared_point_settings(cfg)["base_level"], shared_point_settings(cfg)["seed"]
-        (None, 3)
-    """
-    from torchrl_atq.recipes.config import ADAPTIVE  # config imports this module (ACTIVATIONS)
-
-    est, loss = cfg.estimator, cfg.loss
-    return {
-        "estimator": est.kind,
-        "max_level": int(est.max_level),
-        "base_level": None if est.base_level == ADAPTIVE else int(est.base_level),
-        "scramble": est.scramble,
-        "level_decay": est.level_decay,
-        "seed": cfg.seed,
-        "actor_critic_call": loss.actor_critic_call,
-        "actor_critic_dtype": loss.actor_critic_dtype,
-        "actor_chunk_rows": loss.actor_chunk_rows,
     }
 
 
