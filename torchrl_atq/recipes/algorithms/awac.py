@@ -14,20 +14,13 @@ from torchrl.modules import MLP, IndependentNormal, ProbabilisticActor
 
 from torchrl_atq.objectives import AWACLoss
 from torchrl_atq.recipes.algorithms.base import OfflineAlgorithm, register
-from torchrl_atq.recipes.training.models import _activation, make_sac_models
+from torchrl_atq.recipes.training.models import _activation, make_sac_models, network_sizes
 
 
 def make_models(settings, obs_dim, action_spec, network, device):
     """CORL's actor (an MLP for the mean, one learned log-std per action dimension, initialised at 0)
     and the recipe's critic."""
-    _, qvalue = make_sac_models(
-        obs_dim,
-        action_spec,
-        num_cells=network["num_cells"],
-        depth=network["depth"],
-        activation=network["activation"],
-        device=device,
-    )
+    _, qvalue = make_sac_models(obs_dim, action_spec, **network_sizes(network), device=device)
     action_dim = int(action_spec.shape[-1])
     net = nn.Sequential(
         MLP(

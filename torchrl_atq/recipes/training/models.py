@@ -36,6 +36,7 @@ __all__ = [
     "make_deterministic_models",
     "make_sac_models",
     "make_seeded_sampler",
+    "network_sizes",
     "resolve_actor_critic_dtype",
 ]
 
@@ -168,17 +169,21 @@ def make_deterministic_models(
     return actor, qvalue
 
 
+def network_sizes(network: dict) -> dict:
+    """The MLP keywords of the model factories (``num_cells``, ``depth``, ``activation``) from a recipe's
+    ``network`` dict, the one that algorithm modules' ``make_models`` receive.
+
+    Examples:
+        >>> network_sizes({"num_cells": 64, "depth": 2, "activation": "relu", "num_qvalue_nets": 2})
+        {'num_cells': 64, 'depth': 2, 'activation': 'relu'}
+    """
+    return {"num_cells": network["num_cells"], "depth": network["depth"], "activation": network["activation"]}
+
+
 def deterministic_actor_critic(settings, obs_dim: int, action_spec, network: dict, device="cpu"):
     """An algorithm module's ``make_models`` for TD3, DDPG and TD3+BC: :func:`make_deterministic_models`
-    sized by the recipe's ``network`` dict (``settings`` are not read)."""
-    return make_deterministic_models(
-        obs_dim,
-        action_spec,
-        num_cells=network["num_cells"],
-        depth=network["depth"],
-        activation=network["activation"],
-        device=device,
-    )
+    sized by the recipe's ``network`` dict (:func:`network_sizes`; ``settings`` are not read)."""
+    return make_deterministic_models(obs_dim, action_spec, **network_sizes(network), device=device)
 
 
 def has_native_bf16(device: torch.device | str) -> bool:
@@ -255,36 +260,25 @@ def make_seeded_sampler(
 
 def actor_term_kwargs(
     *,
-    estimator: str = "atq",
-    max_level: int = 10,
-    base_level: int | None = None,
-    scramble: str = "owen",
-    level_decay: float = 1.0,
-    seed: int | None = None,
     actor_critic_call: str = "auto",
     actor_critic_dtype: str | None = None,
     actor_chunk_rows: int | str | None = "auto",
     device: torch.device | str = "cpu",
+    **sampler_settings,
 ) -> dict:
     """The keywords of the shared-point actor term for any ATQ loss of a recipe
-    (:class:`~torchrl_atq.actor_term.SharedPointActorTerm`): the :func:`make_seeded_sampler`, the
-    critic-call path, ``actor_critic_dtype`` resolved on ``device`` (:func:`resolve_actor_critic_dtype`)
-    and the chunk rows. :func:`make_atq_loss` and the offline ATQ-CQL loss both take them from here.
+    (:class:`~torchrl_atq.actor_term.SharedPointActorTerm`): the :func:`make_seeded_sampler` of
+    ``sampler_settings`` (its keywords and defaults: ``estimator``, ``max_level``, ``base_level``,
+    ``scramble``, ``level_decay``, ``seed``), the critic-call path, ``actor_critic_dtype`` resolved on
+    ``device`` (:func:`resolve_actor_critic_dtype`) and the chunk rows. :func:`make_atq_loss` and the
+    offline ATQ-CQL loss both take them from here.
 
     Examples:
         >>> kw = actor_term_kwargs(max_level=4, base_level=2, seed=0, actor_critic_dtype="auto")
         >>> sorted(kw), kw["sampler"].base_level
         (['actor_chunk_rows', 'actor_critic_call', 'actor_critic_dtype', 'sampler'], 2)
     """
-    sampler = make_seeded_sampler(
-        estimator=estimator,
-        max_level=max_level,
-        base_level=base_level,
-        scramble=scramble,
-        level_decay=level_decay,
-        seed=seed,
-        device=device,
-    )
+    sampler = make_seeded_sampler(**sampler_settings, device=device)
     return {
         "sampler": sampler,
         "actor_critic_call": actor_critic_call,
