@@ -72,7 +72,8 @@ def _offline_evaluations(run_dir: Path) -> dict[int, float]:
 )
 def test_the_committed_offline_sac_n_seed0_run_reproduces_to_the_last_digit(tmp_path):
     """The offline study's SAC-N seed-0 run at 100 % of the local medium-replay file, rerun to 5k
-    updates: the same normalized scores at 2.5k and 5k."""
+    updates: the same normalized scores at 2.5k and 5k (the rerun's final evaluation, at 5k, with the
+    5 episodes the committed run's periodic one had: evaluations are seeded by the update count)."""
     committed = _offline_evaluations(OFFLINE_STUDY / "frac1.0_sac_n_seed0")
     run_dir = tmp_path / "sac_n_seed0"
     cmd = [
@@ -83,6 +84,7 @@ def test_the_committed_offline_sac_n_seed0_run_reproduces_to_the_last_digit(tmp_
         "seed=0",
         "dataset.fraction=1.0",
         "optim.num_updates=5000",
+        "eval.final_episodes=5",  # the committed run's evaluation at 5k had the periodic 5 episodes
         f"hydra.run.dir={run_dir}",
     ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
