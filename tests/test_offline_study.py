@@ -217,6 +217,30 @@ def test_refuses_what_is_not_one_finished_study(sweep, tmp_path):
         offline_study.aggregate_offline([base], tmp_path / "o5", reps=10)
 
 
+def test_a_record_from_before_a_setting_existed_joins_runs_that_hold_its_old_value(sweep, tmp_path):
+    """The committed offline records predate the compile group and eval.num_envs / eval.video: a record
+    without those keys is compared as if it held the value it ran with (analysis.study.RECORD_DEFAULTS),
+    and a new run with another value is still refused, naming the key."""
+    old = tmp_path / "old"
+    for name in ("frac1.0_atq_seed0", "frac1.0_sac_n_seed0"):
+        _copy(sweep / name, old / name)
+    cfg_path = old / "frac1.0_sac_n_seed0" / "config.yaml"
+    cfg = yaml.safe_load(cfg_path.read_text())
+    assert cfg["compile"]["compile"] is False and cfg["eval"]["num_envs"] == 1
+    del cfg["compile"], cfg["eval"]["num_envs"], cfg["eval"]["video"]
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    offline_study.aggregate_offline([old], tmp_path / "ok", reps=100, seed=0)
+
+    other = tmp_path / "other"
+    shutil.copytree(old, other)
+    cfg_path = other / "frac1.0_atq_seed0" / "config.yaml"
+    cfg = yaml.safe_load(cfg_path.read_text())
+    cfg["eval"]["num_envs"] = 2
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    with pytest.raises(StudyError, match=r"differ in more than the algorithm \(eval.num_envs: 2 vs 1"):
+        offline_study.aggregate_offline([other], tmp_path / "o1", reps=100)
+
+
 def test_resume_finishes_a_sweep_with_a_missing_run(sweep, tmp_path):
     stopped = tmp_path / sweep.name
     shutil.copytree(sweep, stopped)

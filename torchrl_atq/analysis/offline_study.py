@@ -11,13 +11,13 @@ run), and ``offline_study_<dataset>/`` with ``summary.md`` (a table laid out lik
 (:mod:`torchrl_atq.analysis.study`).
 
 An arm is ``(fraction, algo)``, ``algo`` being the summary's label: ``atq`` (or another estimator kind
-on the SAC-N backbone), ``sac_n``, ``cql``, ``iql``, ``bc``. The arms may differ only in what the
-algorithm itself is (``algo.*``, ``estimator.*``) and its published learning rates (``optim.*_lr``);
-networks, batch, number of updates, dataset and evaluation schedule must be the same for all.
+on the SAC-N backbone), ``sac_n``, ``cql``, ``iql``, ``bc``, ``edac``, ``td3_bc``, ``awac``, ``dt``. The arms
+may differ only in what the algorithm itself is (``algo.*``, ``estimator.*``) and its published learning
+rates (``optim.*_lr``); networks, batch, number of updates, dataset and evaluation schedule must be the same for all.
 
 Examples:
-    >>> [_algo_order(a) for a in ("bc", "atq", "sac_n", "qmc")]
-    [4, 0, 1, 5]
+    >>> [_algo_order(a) for a in ("bc", "atq", "sac_n", "dt", "qmc")]
+    [4, 0, 1, 8, 9]
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ import numpy as np
 from torchrl_atq.analysis.runs import BOOKKEEPING_KEYS, read_run, record_path, settings_of
 from torchrl_atq.analysis.study import (
     OFFLINE_SCRIPT,
+    RECORD_DEFAULTS,
     StudyError,
     _finished_record,
     _slug,
@@ -89,7 +90,8 @@ OFFLINE_STUDY_FREE_KEYS = (
     *BOOKKEEPING_KEYS,
 )
 #: the order of the paper's Table 1 columns; other labels (e.g. ``qmc``) after them
-_ALGOS = ("atq", "sac_n", "cql", "iql", "bc")
+#: the order of the tables' columns: Table 1's (ATQ, SAC-N, CQL, IQL, BC), then the paper's other offline baselines
+_ALGOS = ("atq", "sac_n", "cql", "iql", "bc", "edac", "td3_bc", "awac", "dt")
 _COLUMNS = ("final_normalized_score", "auc_normalized_score")
 
 
@@ -129,7 +131,8 @@ def load_offline_run(run: Path) -> dict:
         "(eval.interval_updates > 0).",
         values_name="normalized scores",
     )
-    summary, cfg, flat = rec["summary"], rec["cfg"], rec["config"]
+    summary, cfg = rec["summary"], rec["cfg"]
+    flat = {**RECORD_DEFAULTS, **rec["config"]}  # a key the record predates: the value it ran with
     points = summary.get("mean_points_per_update")
     return {
         "dir": run,
@@ -195,7 +198,7 @@ def check_offline_runs(runs: list[dict]) -> dict[float, dict[str, list[dict]]]:
     if len(algos) < 2:
         raise StudyError(
             f"only one algorithm ({', '.join(algos)}) in {len(runs)} runs: a comparison needs at least two "
-            "(the study's: atq, sac_n, cql, iql, bc)."
+            "(the study's: atq, sac_n, cql, iql, bc, edac, td3_bc, awac, dt)."
         )
     for algo in algos:
         mine = [r for r in runs if r["algo"] == algo]

@@ -112,6 +112,8 @@ RECORD_DEFAULTS = {
     "loss.name": "sac",
     "loss.policy_delay": 1,
     "optim.adam_betas": [0.9, 0.999],
+    "compile.compile": False,  # the offline recipe's records from before it had a compile group
+    "compile.compile_mode": "default",
     "compile.backend": "inductor",
     "compile.scope": "loss",
     "restart": False,

@@ -16,12 +16,12 @@ settings become a config (:func:`recipe_config`) that the recipes' factories rea
 run's algorithm (:func:`run_algorithm`) for it (:func:`eval_policy_loader`). Each algorithm the
 recipes train evaluates its actor (:func:`actor_policy`): the online ``loss`` group's are registered in
 :data:`EVAL_POLICIES`, and every algorithm of the offline registry (:mod:`~torchrl_atq.recipes.algorithms`)
-gets its actor unless it registers a policy of its own. An algorithm added later that needs more at
-evaluation registers it with :func:`register_eval_policy`: a function ``(checkpoint, device) -> policy``, where
-the policy is a callable from a TensorDict holding ``"observation"`` to one holding ``"action"``
-(called under ``ExplorationType.DETERMINISTIC``). PPO wraps its actor with the observation
-statistics its checkpoint holds; a Decision Transformer returns a policy conditioned on the target
-return its run's settings name.
+gets its actor, or the policy its registry entry's ``make_eval_policy`` builds from the checkpoint's
+loss and settings (a Decision Transformer's, conditioned on the target return its run's settings name). A
+policy from elsewhere registers with :func:`register_eval_policy`: a function ``(checkpoint, device) ->
+policy``, where the policy is a callable from a TensorDict holding ``"observation"`` to one holding
+``"action"`` (called under ``ExplorationType.DETERMINISTIC``). PPO's actor holds its observation
+statistics in its networks.
 
 Examples:
     >>> import tempfile
@@ -283,12 +283,26 @@ def eval_policy_loader(ckpt: RecipeCheckpoint) -> Callable[[RecipeCheckpoint, to
     registry = ALGORITHMS if offline else ONLINE_ALGORITHMS
     # online: an algorithm of the registry by its algo.name (a SAC-family run is named by its loss)
     if algorithm in registry and (offline or ckpt.settings.get("algo.name") == algorithm):
-        return actor_policy
+        make_eval_policy = getattr(registry[algorithm], "make_eval_policy", None)
+        return actor_policy if make_eval_policy is None else _algorithm_policy(make_eval_policy)
     known = sorted({*EVAL_POLICIES, *ALGORITHMS, *ONLINE_ALGORITHMS})
     raise CheckpointError(
         f"{ckpt.describe()} was trained by algorithm {algorithm!r}, which has no evaluation policy here; "
         f"known: {', '.join(known)} (torchrl_atq.recipes.trained_models.register_eval_policy adds one)."
     )
+
+
+def _algorithm_policy(make_eval_policy: Callable[..., Any]) -> Callable[[RecipeCheckpoint, torch.device | str], Any]:
+    """The ``(checkpoint, device) -> policy`` of an algorithm that evaluates a policy of its own (the
+    registry's ``make_eval_policy``: DT's conditioned on its stored target return): the checkpoint's
+    loss rebuilt and loaded, handed to it with the algorithm's settings (``algo.*``)."""
+
+    def policy(ckpt: RecipeCheckpoint, device: torch.device | str = "cpu"):
+        loss, _ = load_loss(ckpt.path, device=device)
+        settings = {key[len("algo.") :]: value for key, value in ckpt.settings.items() if key.startswith("algo.")}
+        return make_eval_policy(settings, loss)
+
+    return policy
 
 
 def load_policy(path: str | os.PathLike, *, device: torch.device | str = "cpu") -> tuple[Any, RecipeCheckpoint]:

@@ -547,21 +547,3 @@ register(
         make_eval_policy=make_eval_policy,
     )
 )
-
-
-def _checkpoint_policy(ckpt, device="cpu"):
-    """A DT checkpoint's evaluation policy: its loss rebuilt and loaded, conditioned on the stored target."""
-    from torchrl_atq.recipes.trained_models import load_loss
-
-    loss, _ = load_loss(ckpt.path, device=device)
-    settings = {key[len("algo.") :]: value for key, value in ckpt.settings.items() if key.startswith("algo.")}
-    return make_eval_policy(settings, loss)
-
-
-def _register_checkpoint_policy() -> None:
-    from torchrl_atq.recipes.trained_models import register_eval_policy
-
-    register_eval_policy("dt")(_checkpoint_policy)
-
-
-_register_checkpoint_policy()
