@@ -1,0 +1,4 @@
+- estimator=sac
+- seed=3
+- experiment=cpu_study_hopper
+- algo=ddpg

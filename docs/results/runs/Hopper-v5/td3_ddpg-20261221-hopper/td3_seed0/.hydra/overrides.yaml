@@ -1,0 +1,4 @@
+- estimator=sac
+- seed=0
+- experiment=cpu_study_hopper
+- algo=td3
