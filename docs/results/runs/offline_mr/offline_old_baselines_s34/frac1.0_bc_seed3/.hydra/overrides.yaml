@@ -1,0 +1,4 @@
+- algo=bc
+- dataset.fraction=1.0
+- seed=3
+- experiment=cpu_offline_study_medium_replay
