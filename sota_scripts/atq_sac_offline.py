@@ -43,7 +43,7 @@ from torchrl_atq.recipes.offline import (
     offline_resume_metadata,
     reference_scores_from_config,
 )
-from torchrl_atq.recipes.run.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar, RunEstimate
+from torchrl_atq.recipes.run.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar
 from torchrl_atq.recipes.run.loop import Interval, RunLoop
 from torchrl_atq.recipes.run.run_context import RunContext, exit_if_interrupted, exit_on_fault, skip_if_sweep_stopped
 from torchrl_atq.recipes.training.envs import env_specs, make_env
@@ -131,20 +131,19 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     bar = ProgressBar(total=total, initial=state.updates, disable=not cfg.progress_bar, unit="update")
     interval = Interval()
     state.start_clock()
+    # the schedule (log, stop, evaluate, checkpoint), the owed evaluation of a resumed run, the final one;
     # the time left, once the first 1000 updates are timed: updates left x measured cost of an update
-    eta = RunEstimate(total, "updates", work="updates", eval_interval=cfg.eval.interval_updates, updates=state.updates)
-    # the schedule (log, stop, evaluate, checkpoint), the owed evaluation of a resumed run, the final one
     loop = RunLoop(
         run,
         total=total,
         log_interval=cfg.logger.log_interval_updates,
         eval_interval=cfg.eval.interval_updates,
         checkpoint_interval=cfg.checkpoint.interval_updates,
-        eta=eta,
+        work="updates",
         bar=bar,
         close=(bar.close, eval_env.close),
     )
-    stop = loop.stop
+    stop, eta = loop.stop, loop.eta
 
     def run_eval(num_episodes: int) -> dict:
         # seeded by the update count: the same rollouts whether or not the run was resumed

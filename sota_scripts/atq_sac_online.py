@@ -49,7 +49,7 @@ from torchrl_atq.recipes.factories import (
     replay_keys,
 )
 from torchrl_atq.recipes.run.checkpoint import get_rng_state, set_rng_state
-from torchrl_atq.recipes.run.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar, RunEstimate
+from torchrl_atq.recipes.run.logging import LOGGED_LOSS_KEYS, MetricAverager, ProgressBar
 from torchrl_atq.recipes.run.loop import Interval, RunLoop
 from torchrl_atq.recipes.run.resources import check_buffer_fits, transition_bytes
 from torchrl_atq.recipes.run.run_context import (
@@ -137,26 +137,19 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     latest_return = scheduler.last_return if scheduler is not None else None
     interval = Interval()
     state.start_clock()
+    # the schedule (log, stop, evaluate, checkpoint), the owed work of a resumed run, the final evaluation;
     # the time left, once the first 1000 updates are timed: frames left x measured cost of a frame
-    eta = RunEstimate(
-        total_frames,
-        "frames",
-        work="collection and updates",
-        eval_interval=cfg.eval.interval_frames,
-        updates=state.updates,
-    )
-    # the schedule (log, stop, evaluate, checkpoint), the owed work of a resumed run, the final evaluation
     loop = RunLoop(
         run,
         total=total_frames,
         log_interval=cfg.logger.log_interval_frames,
         eval_interval=cfg.eval.interval_frames,
         checkpoint_interval=cfg.checkpoint.interval_frames,
-        eta=eta,
+        work="collection and updates",
         bar=bar,
         close=(bar.close, collector and collector.shutdown, eval_env.close),
     )
-    stop = loop.stop
+    stop, eta = loop.stop, loop.eta
 
     def run_eval():
         with eta.excluded("evaluation"):

@@ -68,12 +68,16 @@ class RunLoop:
         log_interval, eval_interval, checkpoint_interval: steps between two log rows, evaluations and
             checkpoints (0: never, but for the last step's log row, the final evaluation and the last
             checkpoint).
-        eta: the time-left estimate, marked after each step (``None``: none).
+        work: what a step's cost holds, for the time-left estimate's line (``"updates"``, ``"collection and
+            updates"``); ``None``: no estimate.
         bar: the progress bar the estimate is written to.
         close: what to close when the run ends or a fault stops it (``None`` entries skipped): the
             progress bar, the envs, the collector.
 
     Attributes:
+        eta (RunEstimate or None): the time-left estimate, built from ``total``, the run's unit and
+            ``eval_interval`` and marked after each step; the recipe's evaluations and checkpoints run
+            inside ``eta.excluded(...)`` so they are not charged to the steps.
         stop (GracefulInterrupt): polled by the recipe's steps (``loop.stop.requested``) while :meth:`run` runs.
         interrupted (str or None): the signal that stopped the run, after :meth:`run`.
         checkpoint (Path or None): the last checkpoint, after :meth:`run`.
@@ -81,11 +85,12 @@ class RunLoop:
     Examples:
         A run of 6 steps that evaluates every 2 and logs every 3, in a temporary run dir:
 
-        >>> import tempfile
+        >>> import shutil, tempfile
         >>> from omegaconf import OmegaConf
         >>> cfg = OmegaConf.create({"device": "cpu", "num_threads": 1, "seed": 0, "resume": None,
         ...     "checkpoint": {"keep": 1}, "logger": {"backend": "none"}})
-        >>> run = RunContext(cfg, tempfile.mkdtemp(), unit="updates")
+        >>> run_dir = tempfile.mkdtemp()
+        >>> run = RunContext(cfg, run_dir, unit="updates")
         >>> run.restore({}, metadata={}, total=6, total_key="optim.num_updates")
         >>> events = []
         >>> def steps():
@@ -104,6 +109,7 @@ class RunLoop:
         (None, 'step_000000000006')
         >>> loop.finish({})["finished"]
         True
+        >>> shutil.rmtree(run_dir)
     """
 
     def __init__(
@@ -114,7 +120,7 @@ class RunLoop:
         log_interval: int,
         eval_interval: int,
         checkpoint_interval: int,
-        eta: RunEstimate | None = None,
+        work: str | None = None,
         bar: ProgressBar | None = None,
         close: Iterable[Callable[[], Any] | None] = (),
     ) -> None:
@@ -122,7 +128,14 @@ class RunLoop:
         self.total = int(total)
         self.log_interval, self.eval_interval = int(log_interval or 0), int(eval_interval or 0)
         self.checkpoint_interval = int(checkpoint_interval or 0)
-        self.eta, self.bar = eta, bar
+        self.eta = (
+            None
+            if work is None
+            else RunEstimate(
+                self.total, self.state.unit, work=work, eval_interval=self.eval_interval, updates=self.state.updates
+            )
+        )
+        self.bar = bar
         self.close = tuple(fn for fn in close if fn is not None)
         self.stop = GracefulInterrupt()
         self.interrupted: str | None = None
