@@ -9,6 +9,7 @@ sweep with the command ``study.py resume`` prints.
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import os
@@ -178,6 +179,16 @@ def _copy(src: Path, dst: Path) -> Path:
     return dst
 
 
+def _edit_config(run_dir: Path, edit) -> dict:
+    """Rewrite ``run_dir``'s config.yaml with ``edit(cfg)`` applied in place; returns the config as it was."""
+    cfg_path = run_dir / "config.yaml"
+    cfg = yaml.safe_load(cfg_path.read_text())
+    before = copy.deepcopy(cfg)
+    edit(cfg)
+    cfg_path.write_text(yaml.safe_dump(cfg))
+    return before
+
+
 def test_refuses_what_is_not_one_finished_study(sweep, tmp_path):
     base = tmp_path / "base"
     for name in ("frac1.0_atq_seed0", "frac1.0_sac_n_seed0"):
@@ -192,10 +203,7 @@ def test_refuses_what_is_not_one_finished_study(sweep, tmp_path):
 
     changed = tmp_path / "changed"
     shutil.copytree(base, changed)
-    cfg_path = changed / "frac1.0_sac_n_seed0" / "config.yaml"
-    cfg = yaml.safe_load(cfg_path.read_text())
-    cfg["network"]["num_cells"] = 32
-    cfg_path.write_text(yaml.safe_dump(cfg))
+    _edit_config(changed / "frac1.0_sac_n_seed0", lambda cfg: cfg["network"].update(num_cells=32))
     with pytest.raises(StudyError, match=r"differ in more than the algorithm \(network.num_cells: 16 vs 32"):
         offline_study.aggregate_offline([changed], tmp_path / "o2", reps=100)
 
@@ -224,19 +232,17 @@ def test_a_record_from_before_a_setting_existed_joins_runs_that_hold_its_old_val
     old = tmp_path / "old"
     for name in ("frac1.0_atq_seed0", "frac1.0_sac_n_seed0"):
         _copy(sweep / name, old / name)
-    cfg_path = old / "frac1.0_sac_n_seed0" / "config.yaml"
-    cfg = yaml.safe_load(cfg_path.read_text())
-    assert cfg["compile"]["compile"] is False and cfg["eval"]["num_envs"] == 1
-    del cfg["compile"], cfg["eval"]["num_envs"], cfg["eval"]["video"]
-    cfg_path.write_text(yaml.safe_dump(cfg))
+
+    def drop_new_keys(cfg):
+        del cfg["compile"], cfg["eval"]["num_envs"], cfg["eval"]["video"]
+
+    before = _edit_config(old / "frac1.0_sac_n_seed0", drop_new_keys)
+    assert before["compile"]["compile"] is False and before["eval"]["num_envs"] == 1
     offline_study.aggregate_offline([old], tmp_path / "ok", reps=100, seed=0)
 
     other = tmp_path / "other"
     shutil.copytree(old, other)
-    cfg_path = other / "frac1.0_atq_seed0" / "config.yaml"
-    cfg = yaml.safe_load(cfg_path.read_text())
-    cfg["eval"]["num_envs"] = 2
-    cfg_path.write_text(yaml.safe_dump(cfg))
+    _edit_config(other / "frac1.0_atq_seed0", lambda cfg: cfg["eval"].update(num_envs=2))
     with pytest.raises(StudyError, match=r"differ in more than the algorithm \(eval.num_envs: 2 vs 1"):
         offline_study.aggregate_offline([other], tmp_path / "o1", reps=100)
 
