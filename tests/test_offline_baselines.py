@@ -155,6 +155,13 @@ def test_the_loss_is_torchrls_and_the_update_steps_what_it_has(algo, loss_class,
     if algo == "awac":
         assert loss.awac_lambda == pytest.approx(1 / 3, abs=1e-4) and loss.exp_adv_max == 100.0
         assert type(actor.get_dist(TensorDict({"observation": torch.zeros(17)}, [])).base_dist).__name__ == "Normal"
+        # CORL's actor: one log-std per action, clamped to [-20, 2] on both sides
+        (log_std,) = [p for n, p in actor.named_parameters() if n.endswith("state_independent_scale")]
+        with torch.no_grad():
+            log_std.copy_(torch.tensor([-30.0, -20.0, 0.0, 1.5, 2.0, 5.0]))
+        scale = actor.get_dist(TensorDict({"observation": torch.zeros(17)}, [])).base_dist.scale
+        expected = torch.tensor([-20.0, -20.0, 0.0, 1.5, 2.0, 2.0]).exp()
+        torch.testing.assert_close(scale, expected)
 
 
 def test_atq_cql_resolves_the_recipes_actor_critic_dtype_like_atq():

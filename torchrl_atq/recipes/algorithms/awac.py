@@ -17,6 +17,23 @@ from torchrl_atq.recipes.algorithms.base import OfflineAlgorithm, register
 from torchrl_atq.recipes.training.models import _activation, make_sac_models, network_sizes
 
 
+LOG_STD_BOUNDS = (-20.0, 2.0)  # CORL's AWAC actor clamps its log-std to these
+
+
+class _BoundedStateIndependentScale(AddStateIndependentNormalScale):
+    """TensorDict's state-independent scale ``exp(log_std)``, bounded to ``exp`` of
+    :data:`LOG_STD_BOUNDS` on both sides (TensorDict's bounds it below only); its parameter is the same,
+    so its state dict is too."""
+
+    def __init__(self, action_dim: int, *, device=None) -> None:
+        low, self.scale_ub = (math.exp(b) for b in LOG_STD_BOUNDS)
+        super().__init__(action_dim, scale_mapping="exp", scale_lb=low, device=device)
+
+    def forward(self, loc, *others):
+        loc, scale, *rest = super().forward(loc, *others)
+        return (loc, scale.clamp_max(self.scale_ub), *rest)
+
+
 def make_models(settings, obs_dim, action_spec, network, device):
     """CORL's actor (an MLP for the mean, one learned log-std per action dimension, initialised at 0)
     and the recipe's critic."""
@@ -30,8 +47,7 @@ def make_models(settings, obs_dim, action_spec, network, device):
             activation_class=_activation(network["activation"]),
             device=device,
         ),
-        # scale exp(log_std): CORL clamps log_std to [-20, 2]; here it is bounded below at exp(-20)
-        AddStateIndependentNormalScale(action_dim, scale_mapping="exp", scale_lb=math.exp(-20.0), device=device),
+        _BoundedStateIndependentScale(action_dim, device=device),  # exp(log_std), log_std in [-20, 2]
     )
     actor = ProbabilisticActor(
         TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"]),
