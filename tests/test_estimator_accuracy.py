@@ -261,6 +261,7 @@ def test_slopes_csv_holds_theorem_1s_rates(tmp_path):
     law = [math.sqrt(2.0**-b * (M - b - 1.5 + 2.0 ** (1 - M + b))) for b in bs]
     slope, tol = fit(s)
     assert abs(slope - accuracy.fit_slope(bs, law)) <= tol, (slope, accuracy.fit_slope(bs, law), tol)
+    assert s["theory"].startswith("-0.5 bound") and s["theory"].endswith(f"{accuracy.fit_slope(bs, law):.2f}")
 
     for key in (("qmc", "owen"), ("atq", "owen")):
         slope, tol = fit(slopes[key])

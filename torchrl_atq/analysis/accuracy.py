@@ -355,15 +355,43 @@ def slopes_for(part: str, sq: dict, max_level: int, groups: int, fit_min: int) -
                 "group_min": float(g.min()),
                 "group_max": float(g.max()),
                 "groups": g.numel(),
-                "theory": theory_slope(est, family),
+                "theory": theory_slope(est, family, decay=decay, levels=levels, max_level=max_level),
             }
         )
     return out
 
 
-def theory_slope(est: str, family: str) -> str:
-    if est == "mc" or est == "atq_mc":
+def two_level_mc_law(b: int, max_level: int) -> float:
+    """The exact MSE of two-level MC with level decay r = 1, per unit of the integrand's variance:
+    ``2^-b (M - b - 1.5 + 2^(1-M+b))`` (docs/results/toy_and_estimator_accuracy.md).
+
+    Examples:
+        >>> two_level_mc_law(4, 6) * 200  # var(h) = 200 on the toy
+        12.5
+    """
+    return 2.0**-b * (max_level - b - 1.5 + 2.0 ** (1 - max_level + b))
+
+
+def theory_slope(est: str, family: str, *, decay=None, levels=(), max_level: int | None = None) -> str:
+    """What Theorem 1 says of the fitted slope, for slopes.csv's ``theory`` column. Two-level MC's
+    ``2^-b/2`` is a bound: at fixed M its RMSE falls faster in b, and with r = 1 the column also gives the
+    slope of its exact law fitted over the same ``levels``.
+
+    Examples:
+        >>> theory_slope("atq_mc", "iid", decay=1.0, levels=range(1, 8), max_level=9)
+        '-0.5 bound (Thm 1, eq. 15/16); exact iid law (r = 1) over b in 1..7: -0.72'
+        >>> theory_slope("mc", "iid")
+        '-0.5 (Thm 1, eq. 15/16)'
+    """
+    if est == "mc":
         return "-0.5 (Thm 1, eq. 15/16)"
+    if est == "atq_mc":
+        line = "-0.5 bound (Thm 1, eq. 15/16)"
+        levels = list(levels)
+        if decay is not None and float(decay) == 1.0 and max_level is not None and len(levels) >= 2:
+            law = [math.sqrt(two_level_mc_law(b, max_level)) for b in levels]
+            line += f"; exact iid law (r = 1) over b in {levels[0]}..{levels[-1]}: {fit_slope(levels, law):.2f}"
+        return line
     if family == "owen":
         return "-1 (+eps) (Thm 1, eq. 13/14)"
     return "none (Thm 1 assumes nested scrambling)"
