@@ -104,7 +104,10 @@ STUDY_FREE_KEYS = ("algo", "estimator", *BOOKKEEPING_KEYS)
 ARM_KEYS = ("algo", "estimator")
 #: settings added to the online recipe after the committed study records were written, each with the value
 #: that runs as those records did: a record without the key is compared as if it held that value, so a
-#: new arm run with these values joins the old arms, and one with another value is refused naming the key
+#: new arm run with these values joins the old arms, and one with another value is refused naming the key.
+#: Checkpoints have their own table (:data:`~torchrl_atq.recipes.config.ONLINE_METADATA_DEFAULTS`): it
+#: holds ``algo.*`` keys, which a study reads as the arm instead (an ``algo.distribution`` default here
+#: would give old SAC records a PPO and RPO setting that new SAC records lack)
 RECORD_DEFAULTS = {
     "collector.num_envs": 1,
     "eval.num_envs": 1,

@@ -527,7 +527,8 @@ def check_online_config(cfg) -> None:
 
 #: the online settings that checkpoints written before they existed do not record, with the value
 #: those runs had: the online recipe trained the SAC family only (CHANGELOG 0.2.0, "algo= online"); PPO
-#: and RPO had a TanhNormal actor before ``algo.distribution``
+#: and RPO had a TanhNormal actor before ``algo.distribution``. Study records have their own table,
+#: ``torchrl_atq.analysis.study.RECORD_DEFAULTS`` (settings outside the arm's ``algo.*`` keys)
 ONLINE_METADATA_DEFAULTS = {"algo.name": "sac", "algo.distribution": "tanh_normal"}
 
 #: config keys a resumed run may change (everything else must match the checkpoint)
