@@ -16,7 +16,6 @@ from torchrl_atq.objectives import AWACLoss
 from torchrl_atq.recipes.algorithms.base import OfflineAlgorithm, register
 from torchrl_atq.recipes.training.models import _activation, make_sac_models, network_sizes
 
-
 LOG_STD_BOUNDS = (-20.0, 2.0)  # CORL's AWAC actor clamps its log-std to these
 
 
