@@ -6,7 +6,7 @@ hydra:
     subdir: frac${dataset.fraction}_${algo.name}_seed${seed}
   launcher:
     _target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
-    n_jobs: 1
+    n_jobs: 2
     backend: loky
     prefer: processes
     require: null
@@ -126,7 +126,7 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.launcher.n_jobs=1
+    - hydra.launcher.n_jobs=2
     - hydra.sweep.dir=runs/offline_dt
     - hydra.mode=MULTIRUN
     task:

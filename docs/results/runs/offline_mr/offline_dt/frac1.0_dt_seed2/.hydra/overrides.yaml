@@ -1,0 +1,4 @@
+- experiment=cpu_offline_study_medium_replay
+- algo=dt
+- dataset.fraction=1.0
+- seed=2
